@@ -1,5 +1,6 @@
 """The ``rewardlab`` command: ``train`` runs one job in the foreground with a live progress bar (and records it
-in the run store), ``serve`` runs the service."""
+in the run store), ``serve`` runs the service, ``reproduce`` reruns a paper experiment, ``sweep`` submits a
+grid of runs to the service (:mod:`app.cli_sweep`)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from app.cli_sweep import add_sweep_parser
 from app.config import Settings
 from app.worker.foreground import ForegroundRun
 from app.worker.recording import describe_exception
@@ -51,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_train_parser(commands)
     _add_serve_parser(commands)
     _add_reproduce_parser(commands)
+    add_sweep_parser(commands)
     return parser
 
 
@@ -108,7 +111,7 @@ def _add_train_parser(commands: Any) -> None:
     train_parser.add_argument(
         "--db",
         default=None,
-        help="record the run in this SQLite store, so it shows in the dashboard "
+        help="record the run in this store (a SQLite file or a database URL), so it shows in the dashboard "
         "(default: REWARDLAB_DB or experiments.db)",
     )
     train_parser.add_argument(
@@ -284,19 +287,51 @@ def _add_serve_parser(commands: Any) -> None:
         help="run the service: the API under /api, the dashboard at /, docs at /docs",
         description="Serve the RewardLab API and dashboard. Each flag can also be set by its environment "
         "variable (REWARDLAB_HOST, REWARDLAB_PORT, REWARDLAB_DB or REWARDLAB_DATABASE_URL, "
-        "REWARDLAB_MAX_WORKERS, REWARDLAB_VIEWER_PORT); REWARDLAB_TOKEN sets the API token, required to listen "
+        "REWARDLAB_MAX_WORKERS, REWARDLAB_BACKEND, REWARDLAB_RAY_ADDRESS, REWARDLAB_RAY_NUM_CPUS, "
+        "REWARDLAB_VIEWER_PORT); REWARDLAB_RAY_CPUS_PER_RUN and REWARDLAB_RAY_GPUS_PER_RUN size each Ray run; "
+        "REWARDLAB_TOKEN sets the API token, required to listen "
         "beyond loopback.",
     )
     serve_parser.add_argument("--host", default=None, help="interface to bind (default 127.0.0.1)")
     serve_parser.add_argument("--port", type=int, default=None, help="TCP port (default 8000)")
     serve_parser.add_argument(
-        "--db", default=None, help="SQLite file of the run store (default experiments.db)"
+        "--db",
+        default=None,
+        help="run store: a SQLite file (default experiments.db) or a database URL such as "
+        "postgresql+psycopg://user@host/rewardlab",
     )
     serve_parser.add_argument(
         "--max-workers",
         type=int,
         default=None,
-        help="training processes at once; more runs wait in the queue (default 2)",
+        help="training processes at once with the local backend; more runs wait in the queue (default 2)",
+    )
+    serve_parser.add_argument(
+        "--backend",
+        choices=["local", "ray"],
+        default=None,
+        help="where runs train: local worker processes (default), or Ray tasks, as many at once as the "
+        "cluster has room for (needs pip install 'rewardlab[ray]')",
+    )
+    serve_parser.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDRESS",
+        help="with --backend ray: 'local' (default) starts a private single-node Ray on 127.0.0.1; "
+        "'auto', HOST:PORT or ray://HOST:PORT joins a running cluster",
+    )
+    serve_parser.add_argument(
+        "--ray-num-cpus",
+        type=int,
+        default=None,
+        metavar="N",
+        help="CPUs of the private Ray cluster (default: every core)",
+    )
+    serve_parser.add_argument(
+        "--artifact-root",
+        default=None,
+        help="folder of the runs' checkpoints and rollouts (default runs/); on a cluster, a path "
+        "every node mounts at the same place",
     )
     serve_parser.add_argument(
         "--viewer-port",
@@ -319,6 +354,7 @@ def _run_serve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
     import uvicorn
 
     from app.main import create_app
+    from app.worker.ray_runner import check_ray_installed
 
     try:
         settings = _settings(
@@ -326,13 +362,20 @@ def _run_serve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
             port=args.port,
             db=args.db,
             max_workers=args.max_workers,
+            artifact_root=args.artifact_root,
+            backend=args.backend,
+            ray_address=args.ray_address,
+            ray_num_cpus=args.ray_num_cpus,
             viewer_port=args.viewer_port,
             viewer=args.viewer,
         )
         settings.check_exposure()
-    except ValueError as error:
+        if settings.backend == "ray":
+            check_ray_installed()  # before the server starts, with the pip command to run
+    except (ValueError, RuntimeError) as error:
         parser.error(str(error))
     logging.basicConfig(level=logging.INFO, format="%(levelname)s:     %(name)s: %(message)s")
+    logging.getLogger("alembic").setLevel(logging.WARNING)  # one line per migration is ours to log
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
     return 0
 

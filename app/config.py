@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ipaddress
 from pathlib import Path
+from typing import Any, Literal
 
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -33,14 +34,29 @@ class Settings(BaseSettings):
     """Interface to bind. Anything beyond loopback needs ``token``."""
     port: int = Field(default=8000, ge=0, le=65535)
     """TCP port (0 picks a free one)."""
-    db: Path = Path("experiments.db")
-    """SQLite file of the run store; ignored when ``database_url`` is given."""
+    db: str = "experiments.db"
+    """The run store: a SQLite file, or a database URL (``postgresql+psycopg://user@host/db``); ignored
+    when ``database_url`` is given."""
     database_url: str = ""
     """SQLAlchemy URL of the run store (``sqlite:///path`` or ``postgresql+psycopg://...``); empty = ``db``."""
-    runs_dir: Path = Path("runs")
-    """Folder under which every service run gets ``<run id>/`` for its checkpoints."""
+    artifact_root: Path = Path("runs")
+    """Folder of the runs' files, never the database: each service run gets ``<run id>/`` here for its
+    checkpoints and rollout recordings. On a cluster, a path that every node mounts at the same place."""
     max_workers: int = Field(default=2, ge=1, le=64)
     """Training processes at once; further runs wait in the queue. Two suit a 2-core machine."""
+    backend: Literal["local", "ray"] = "local"
+    """Where runs train: ``local`` worker processes (at most ``max_workers``), or ``ray`` tasks on a Ray cluster
+    (as many at once as the cluster has room for; needs ``pip install 'rewardlab[ray]'``)."""
+    ray_address: str = ""
+    """Ray cluster of the ``ray`` backend: empty or ``local`` starts a private single-node cluster bound to
+    127.0.0.1; ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT`` connects to a running one."""
+    ray_num_cpus: int | None = Field(default=None, ge=1)
+    """CPUs of the private Ray cluster (default: every core of this machine); ignored for a running cluster."""
+    ray_cpus_per_run: float = Field(default=1.0, gt=0)
+    """CPUs each run asks Ray for: a run starts only when a node has them free."""
+    ray_gpus_per_run: float = Field(default=0.0, ge=0)
+    """GPUs each run asks Ray for (0: none; a fraction shares a GPU). Ray then sets the worker's
+    ``CUDA_VISIBLE_DEVICES``; service runs still train on the CPU (their TrainConfig's ``device``)."""
     token: str | None = None
     """When set, every /api request except ``GET /api/health`` needs ``Authorization: Bearer <token>``."""
     heartbeat_interval_s: float = Field(default=2.0, gt=0)
@@ -61,13 +77,26 @@ class Settings(BaseSettings):
     """Port of the 3D viewer; viser takes the next free one when it is taken (0 picks any free one). The
     viewer always binds 127.0.0.1: it has no token check of its own."""
 
+    @model_validator(mode="before")
+    @classmethod
+    def _accept_runs_dir(cls, data: Any) -> Any:
+        # ``runs_dir`` was this setting's name before there were cluster backends.
+        if isinstance(data, dict) and "runs_dir" in data and "artifact_root" not in data:
+            data = {**data, "artifact_root": data["runs_dir"]}
+        return data
+
     @model_validator(mode="after")
     def _default_database_url(self) -> Settings:
         if not self.database_url:
-            self.database_url = f"sqlite:///{self.db}"
+            self.database_url = database_url_for(self.db)
         if self.token is not None and not self.token.strip():
             self.token = None
         return self
+
+    @property
+    def runs_dir(self) -> Path:
+        """The artifact root (its former name)."""
+        return self.artifact_root
 
     def check_exposure(self) -> None:
         """Refuse to serve beyond loopback without a token.
@@ -80,6 +109,12 @@ class Settings(BaseSettings):
                 f"refusing to listen on {self.host!r} without a token: anyone who can reach it could start "
                 "training jobs. Set REWARDLAB_TOKEN, or bind 127.0.0.1."
             )
+
+
+def database_url_for(db: str | Path) -> str:
+    """``db`` as a SQLAlchemy URL: a URL (``postgresql+psycopg://...``) as it is, a file path as SQLite."""
+    text = str(db)
+    return text if "://" in text else f"sqlite:///{text}"
 
 
 def is_loopback_host(host: str) -> bool:

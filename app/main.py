@@ -8,8 +8,10 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import DataError
 from sqlalchemy.orm import Session
 
 from app.api import api_router
@@ -19,6 +21,7 @@ from app.db import crud
 from app.db.engine import make_engine
 from app.db.schema import upgrade_schema
 from app.viewer.session import ViewerSession, viser_client_dir
+from app.worker.ray_runner import RayRunner
 from app.worker.recovery import end_orphaned_runs
 from app.worker.rollouts import RolloutRunner
 from app.worker.runner import LocalProcessRunner, Runner
@@ -29,13 +32,20 @@ FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend_static"
 """The dashboard: static files, no build step; served at / after the API routes."""
 
 
+def make_runner(settings: Settings) -> Runner:
+    """The job launcher of ``settings.backend``: local worker processes, or Ray tasks (imports ray)."""
+    if settings.backend == "ray":
+        return RayRunner.from_settings(settings)
+    return LocalProcessRunner.from_settings(settings)
+
+
 def create_app(settings: Settings | None = None, *, runner: Runner | None = None) -> FastAPI:
     """The service.
 
     Args:
         settings: defaults to the ``REWARDLAB_*`` environment (:func:`app.config.get_settings`).
-        runner: the job launcher; defaults to a :class:`LocalProcessRunner` built at start-up from the
-            settings (tests pass a fake one that trains nothing).
+        runner: the job launcher; defaults to :func:`make_runner`'s, built at start-up from the settings
+            (tests pass a fake one that trains nothing).
     """
     settings = settings or get_settings()
 
@@ -57,9 +67,9 @@ def create_app(settings: Settings | None = None, *, runner: Runner | None = None
             )
             if failed:
                 logger.warning("%d unfinished rollouts marked failed at start-up", failed)
-        Path(settings.runs_dir).mkdir(parents=True, exist_ok=True)
+        Path(settings.artifact_root).mkdir(parents=True, exist_ok=True)
         app.state.engine = engine
-        app.state.runner = runner or LocalProcessRunner.from_settings(settings)
+        app.state.runner = runner or make_runner(settings)
         app.state.rollout_runner = RolloutRunner(database_url=settings.database_url)
         # The 3D viewer: always on loopback (viser has no token check); read the port it really got.
         app.state.viewer = (
@@ -91,6 +101,17 @@ def create_app(settings: Settings | None = None, *, runner: Runner | None = None
         version="0.1.0",
         lifespan=lifespan,
     )
+
+    @app.exception_handler(DataError)
+    async def _value_out_of_range(_request: Request, error: DataError) -> JSONResponse:
+        # A value the database cannot hold (an id beyond PostgreSQL's 32-bit integers, a NUL in text):
+        # the request's fault, and nothing was stored (the transaction rolled back).
+        logger.info("refused a value the run store cannot hold: %s", error.orig)
+        return JSONResponse(
+            status_code=422,
+            content={"detail": "a value in the request is out of range for the run store"},
+        )
+
     app.state.settings = settings
     app.state.run_list_cache = RunListCache()
     app.include_router(api_router)

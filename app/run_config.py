@@ -76,8 +76,12 @@ def _hyperparameter_model(method: str) -> type[BaseModel]:
         for field in dataclasses.fields(cls):
             if field.init:
                 fields[field.name] = (hints[field.name], None)
+    # No NaN or infinity: no hyperparameter means anything with them, and JSON (the stored config) has no
+    # such numbers: PostgreSQL refuses to store them.
     return create_model(
-        f"{method.capitalize()}Hyperparameters", __config__=ConfigDict(extra="forbid"), **fields
+        f"{method.capitalize()}Hyperparameters",
+        __config__=ConfigDict(extra="forbid", allow_inf_nan=False),
+        **fields,
     )
 
 

@@ -156,6 +156,13 @@ class HelperPublic(BaseModel):
     expression: str
 
 
+def _without_nul(text: str | None) -> str | None:
+    """``text``, refused if it holds a NUL character: PostgreSQL's text cannot store one (SQLite's can)."""
+    if text is not None and "\x00" in text:
+        raise ValueError("text must not contain the NUL character (U+0000)")
+    return text
+
+
 def _clean_tags(tags: list[str]) -> list[str]:
     cleaned: list[str] = []
     for tag in tags:
@@ -164,6 +171,7 @@ def _clean_tags(tags: list[str]) -> list[str]:
             raise ValueError("tags must not be empty")
         if len(tag) > MAX_TAG_LENGTH:
             raise ValueError(f"tags are at most {MAX_TAG_LENGTH} characters, got {len(tag)}")
+        _without_nul(tag)
         if tag not in cleaned:
             cleaned.append(tag)
     return cleaned
@@ -189,6 +197,8 @@ class RunCreate(BaseModel):
     def _tags(cls, tags: list[str]) -> list[str]:
         return _clean_tags(tags)
 
+    _notes = field_validator("notes")(_without_nul)
+
 
 class RunUpdate(BaseModel):
     """Fields to change; omitted ones stay as they are."""
@@ -202,6 +212,8 @@ class RunUpdate(BaseModel):
     @classmethod
     def _tags(cls, tags: list[str] | None) -> list[str] | None:
         return None if tags is None else _clean_tags(tags)
+
+    _notes = field_validator("notes")(_without_nul)
 
 
 class RunSummary(BaseModel):
@@ -241,6 +253,10 @@ class RunPublic(BaseModel):
     cancel_requested: bool
     run_dir: str | None
     summary: RunSummary
+    sweep_id: int | None = None
+    """The sweep the run belongs to, if any."""
+    sweep_point: dict[str, Any] | None = None
+    """Its point of the sweep's grid: axis -> value label (``{"method": "ppo", "seed": 2}``)."""
 
 
 class RunsPublic(BaseModel):
@@ -353,4 +369,82 @@ class RolloutPublic(BaseModel):
 
 class RolloutsPublic(BaseModel):
     data: list[RolloutPublic]
+    count: int
+
+
+# --- sweeps -----------------------------------------------------------------------------------------------
+
+SWEEP_NAME_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]{0,47}$")
+MAX_SWEEP_RUNS = 256
+"""Most runs one sweep may expand to."""
+MAX_AXIS_VALUES = 64
+SweepStatus = Literal["queued", "running", "finished", "cancelled", "ended"]
+
+AxisValues = list[Any] | dict[str, list[HelperIn]]
+"""An axis of the grid: a list of values, or for ``helpers`` named helper sets (``{"none": [], ...}``)."""
+
+
+class SweepCreate(BaseModel):
+    """A grid of runs. The top-level fields are the base run (as in ``POST /api/runs``); every combination
+    of the ``grid`` axes' values becomes one run, each axis overriding its field.
+
+    Axes: ``seed``, ``method``, ``env``, ``delay``, ``total_steps``, ``helpers`` (named helper sets, or a
+    list of helper lists), and any hyperparameter of ``GET /api/methods`` (``learning_rate``, ``solver``...).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = Field(description="Letters, digits, ``_``, ``.`` and ``-``; at most 48 characters.")
+    env: str | None = None
+    method: str | None = None
+    helpers: list[HelperIn] = Field(default_factory=list, max_length=MAX_HELPERS)
+    total_steps: int = Field(default=100_000, ge=1, le=MAX_TOTAL_STEPS)
+    seed: int = Field(default=1, ge=0, le=MAX_SEED)
+    delay: int = Field(default=0, ge=0, le=MAX_DELAY)
+    config: dict[str, Any] = Field(default_factory=dict)
+    tags: list[str] = Field(default_factory=list, max_length=MAX_TAGS - 12)
+    notes: str = Field(default="", max_length=MAX_NOTES_LENGTH)
+    grid: dict[str, AxisValues] = Field(min_length=1, max_length=10)
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, name: str) -> str:
+        if not SWEEP_NAME_PATTERN.match(name):
+            raise ValueError(
+                "a sweep name is 1-48 letters, digits, '_', '.' or '-', not starting with '.' or '-'"
+            )
+        return name
+
+    @field_validator("tags")
+    @classmethod
+    def _tags(cls, tags: list[str]) -> list[str]:
+        return _clean_tags(tags)
+
+    _notes = field_validator("notes")(_without_nul)
+
+
+class SweepAxisPublic(BaseModel):
+    name: str
+    values: list[Any]
+    """Value labels in grid order (helper sets by name)."""
+
+
+class SweepPublic(BaseModel):
+    id: int
+    name: str
+    created_at: dt.datetime
+    cancelled_at: dt.datetime | None
+    status: SweepStatus
+    """``queued`` (no run started), ``running`` (some run queued or running), ``finished`` (every run
+    finished), ``cancelled`` (cancelled, nothing left running), ``ended`` (over, some runs not finished)."""
+    axes: list[SweepAxisPublic]
+    num_runs: int
+    status_counts: dict[str, int]
+    run_ids: list[int]
+    spec: dict[str, Any]
+    """The sweep as submitted."""
+
+
+class SweepsPublic(BaseModel):
+    data: list[SweepPublic]
     count: int

@@ -209,7 +209,7 @@ def main() -> None:
                 f"seeded {points:,} metric points ({args.iterations:,} iterations x {len(keys)} keys) "
                 f"in {time.perf_counter() - start:.1f} s"
             )
-        settings = Settings(database_url=database_url, runs_dir=Path(folder) / "runs")
+        settings = Settings(database_url=database_url, artifact_root=Path(folder) / "runs")
         with Server(settings) as server:
             results = measure(server.url, args.repeats)
     print(f"return chart: {results[0]['points']:,} points; median of {len(results)} page loads:")

@@ -64,7 +64,7 @@ def main() -> None:
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="viewer-latency-"))
     settings = Settings(
-        database_url=f"sqlite:///{tmp / 'bench.db'}", runs_dir=tmp / "runs", viewer_port=0
+        database_url=f"sqlite:///{tmp / 'bench.db'}", artifact_root=tmp / "runs", viewer_port=0
     )
     browser = playwright = None
     if not args.no_browser:

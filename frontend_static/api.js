@@ -148,9 +148,26 @@ export function createRun(body, options) {
   return request("POST", "/api/runs", { ...options, body });
 }
 
-/** GET /api/runs?status=&env=&method=&tag=&limit=&offset=&sort= -> {"data": [RunPublic], "count"} */
-export function listRuns({ status, env, method, tag, limit = 200, offset = 0, sort = "-created_at", ...options } = {}) {
-  return request("GET", "/api/runs", { ...options, params: { status, env, method, tag, limit, offset, sort } });
+/** GET /api/runs?status=&env=&method=&tag=&sweep=&limit=&offset=&sort= -> {"data": [RunPublic], "count"} */
+export function listRuns({ status, env, method, tag, sweep, limit = 200, offset = 0, sort = "-created_at", ...options } = {}) {
+  return request("GET", "/api/runs", { ...options, params: { status, env, method, tag, sweep, limit, offset, sort } });
+}
+
+// --- sweeps -------------------------------------------------------------------------------------------
+
+/** GET /api/sweeps -> {"data": [SweepPublic], "count"} */
+export function listSweeps({ limit = 100, offset = 0, ...options } = {}) {
+  return request("GET", "/api/sweeps", { ...options, params: { limit, offset } });
+}
+
+/** GET /api/sweeps/{id} -> SweepPublic {id, name, status, axes, num_runs, status_counts, run_ids, spec} */
+export function getSweep(sweepId, options) {
+  return request("GET", `/api/sweeps/${sweepId}`, options);
+}
+
+/** POST /api/sweeps/{id}/cancel -> SweepPublic (every queued or running run of it is cancelled) */
+export function cancelSweep(sweepId, options) {
+  return request("POST", `/api/sweeps/${sweepId}/cancel`, options);
 }
 
 /** GET /api/runs/{id} -> RunPublic */

@@ -223,14 +223,18 @@ export function finalValue(values, count = 10) {
 }
 
 /**
- * The value of a grouping key for a run: `env`, `method`, `helpers`, `delay`, `total_steps`, or a
- * hyperparameter name (the run's own value, else the method's default; undefined when the method has none).
+ * The value of a grouping key for a run: its sweep point's label for the key, if it has one; else `env`,
+ * `method`, `helpers`, `delay`, `total_steps`, or a hyperparameter name (the run's own value, else the
+ * method's default; undefined when the method has none).
  *
  * @param {object} run a RunPublic
  * @param {string} key
  * @param {Record<string, Record<string, unknown>>} [defaultsByMethod] method id -> hyperparameter -> default
  */
 export function runKeyValue(run, key, defaultsByMethod = {}) {
+  // A sweep run carries its grid point: the axis labels the user wrote (a helper set's name, say), and
+  // null where the axis did not apply to its method.
+  if (run.sweep_point && Object.hasOwn(run.sweep_point, key)) return run.sweep_point[key] ?? undefined;
   switch (key) {
     case "env":
     case "method":

@@ -7,6 +7,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from app.config import Settings
 from app.worker.runner import WorkerStatus
 
@@ -19,7 +21,7 @@ def service_settings(tmp_path: Path, **overrides: Any) -> Settings:
     values: dict[str, Any] = {
         "host": "127.0.0.1",
         "database_url": f"sqlite:///{tmp_path / 'app.db'}",
-        "runs_dir": tmp_path / "runs",
+        "artifact_root": tmp_path / "runs",
         "token": None,
         "max_workers": 2,
         "heartbeat_interval_s": 0.5,
@@ -31,6 +33,24 @@ def service_settings(tmp_path: Path, **overrides: Any) -> Settings:
     }
     values.update(overrides)
     return Settings(**values)
+
+
+def fresh_store_url(request: pytest.FixtureRequest, store: str, folder: Path) -> str:
+    """The URL of a new, empty run store of kind ``store`` for the fixture that ``request`` belongs to.
+
+    ``sqlite``: ``folder/app.db`` (what :func:`service_settings` uses by default). ``postgresql``: a database
+    of its own on the session's ``postgres_server``, dropped when that fixture is torn down, so that tests
+    never see each other's runs and the cluster does not grow with the suite.
+    """
+    if store == "sqlite":
+        return f"sqlite:///{folder / 'app.db'}"
+    if store != "postgresql":
+        raise ValueError(f"unknown run store {store!r}")
+    server = request.getfixturevalue("postgres_server")
+    name = server.unique_name(request.node.name)
+    url = server.create_database(name)
+    request.addfinalizer(lambda: server.drop_database(name))
+    return str(url)
 
 
 class FakeRunner:

@@ -3,7 +3,17 @@
 from fastapi import APIRouter, Depends
 
 from app.api.deps import require_token
-from app.api.routes import envs, events, health, helper_rewards, methods, presets, rollouts, runs
+from app.api.routes import (
+    envs,
+    events,
+    health,
+    helper_rewards,
+    methods,
+    presets,
+    rollouts,
+    runs,
+    sweeps,
+)
 
 api_router = APIRouter(prefix="/api")
 api_router.include_router(health.router)
@@ -13,6 +23,7 @@ for _router in (
     presets.router,
     helper_rewards.router,
     runs.router,
+    sweeps.router,
     rollouts.router,
     events.router,
 ):

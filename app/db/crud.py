@@ -35,6 +35,7 @@ from sqlalchemy.sql.compiler import SQLCompiler
 
 import core
 from app.db.models import (
+    ACTIVE_STATUSES,
     Checkpoint,
     EpisodePoint,
     MetricKey,
@@ -43,6 +44,7 @@ from app.db.models import (
     Run,
     RunEvent,
     RunTag,
+    Sweep,
     utc_now,
 )
 
@@ -91,6 +93,8 @@ def create_run(
     worker_host: str | None = None,
     run_dir: str | None = None,
     owns_run_dir: bool = False,
+    sweep_id: int | None = None,
+    sweep_point: Mapping[str, Any] | None = None,
 ) -> Run:
     """Insert a run (and its ``status`` event); the caller commits."""
     now = utc_now()
@@ -112,6 +116,8 @@ def create_run(
         worker_host=worker_host,
         run_dir=run_dir,
         owns_run_dir=owns_run_dir,
+        sweep_id=sweep_id,
+        sweep_point=None if sweep_point is None else dict(sweep_point),
         summary={},
         tags=[RunTag(tag=tag, position=i) for i, tag in enumerate(tags)],
     )
@@ -165,8 +171,16 @@ def _compiled(statement: ClauseElement, dialect: Dialect) -> tuple[str, Any]:
     return str(compiled), params
 
 
+MAX_ROW_ID = 2**31 - 1
+"""Ids are 32-bit on PostgreSQL: a larger one names no row (and must not reach the driver, which refuses it)."""
+
+
+def _possible_id(row_id: int) -> bool:
+    return 1 <= row_id <= MAX_ROW_ID
+
+
 def read_run(*, session: Session, run_id: int) -> Run | None:
-    return session.get(Run, run_id)
+    return session.get(Run, run_id) if _possible_id(run_id) else None
 
 
 def read_runs(
@@ -176,12 +190,15 @@ def read_runs(
     env: str | None = None,
     method: str | None = None,
     tag: str | None = None,
+    sweep_id: int | None = None,
     limit: int = 100,
     offset: int = 0,
     sort: RunSort = "-created_at",
 ) -> tuple[list[Run], int]:
     """Runs matching every given filter, sorted and paged, and how many match in all."""
     conditions: list[ColumnElement[bool]] = []
+    if sweep_id is not None:
+        conditions.append(Run.sweep_id == sweep_id)
     if status:
         conditions.append(Run.status.in_(status))
     if env is not None:
@@ -318,11 +335,15 @@ def claim_run(*, session: Session, run_id: int, runner_pid: int, host: str, run_
     )
 
 
-def set_worker_pid(*, session: Session, run_id: int, pid: int) -> None:
+def set_worker_pid(*, session: Session, run_id: int, pid: int, host: str | None = None) -> None:
+    """Record the worker's pid (and its host, when the worker runs elsewhere than the service: Ray)."""
+    values: dict[str, Any] = {"worker_pid": pid}
+    if host is not None:
+        values["worker_host"] = host
     result: CursorResult[Any] = session.execute(  # type: ignore[assignment]
         update(Run)
         .where(Run.id == run_id, Run.status == "running")
-        .values(worker_pid=pid)
+        .values(**values)
         .execution_options(synchronize_session=False)
     )
     if result.rowcount == 1:
@@ -379,7 +400,7 @@ def metric_key_ids(
                 with session.begin_nested():
                     session.execute(insert(MetricKey), [{"name": name} for name in new])
             except IntegrityError:
-                pass  # a concurrent writer added some (PostgreSQL; on SQLite writers take turns)
+                pass  # a concurrent writer added some (only where writers bypass make_engine's lock)
             cache.update(
                 session.execute(
                     select(MetricKey.name, MetricKey.id).where(MetricKey.name.in_(new))
@@ -542,6 +563,12 @@ def record_finished(*, session: Session, run_id: int, event: core.RunFinished) -
 
 
 def append_event(*, session: Session, run_id: int, kind: str, payload: Mapping[str, Any]) -> None:
+    """Append to the event log; the caller commits. ``session`` must be a writer's (not ``read_only``).
+
+    Streams follow the log by id, so ids must become visible in id order: the writers' lock that
+    :func:`app.db.engine.make_engine` gives every writing transaction (BEGIN IMMEDIATE on SQLite, an
+    advisory lock on PostgreSQL, where ids come from a sequence) makes commits happen one at a time.
+    """
     session.execute(
         RUN_EVENTS.insert().values(
             run_id=run_id, kind=kind, payload=dict(payload), created_at=utc_now()
@@ -783,6 +810,8 @@ def create_rollout(
 
 
 def read_rollout(*, session: Session, run_id: int, rollout_id: int) -> Rollout | None:
+    if not _possible_id(rollout_id):
+        return None
     rollout = session.get(Rollout, rollout_id)
     return rollout if rollout is not None and rollout.run_id == run_id else None
 
@@ -827,3 +856,60 @@ def fail_unfinished_rollouts(*, session: Session, reason: str) -> int:
         ),
     )
     return result.rowcount
+
+
+# --- sweeps -----------------------------------------------------------------------------------------------
+
+
+def create_sweep(
+    *, session: Session, name: str, spec: Mapping[str, Any], axes: Sequence[Mapping[str, Any]]
+) -> Sweep:
+    """Insert a sweep (its runs are created next, with its id); the caller commits."""
+    sweep = Sweep(name=name, spec=dict(spec), axes=[dict(a) for a in axes], created_at=utc_now())
+    session.add(sweep)
+    session.flush()
+    return sweep
+
+
+def read_sweep(*, session: Session, sweep_id: int) -> Sweep | None:
+    return session.get(Sweep, sweep_id) if _possible_id(sweep_id) else None
+
+
+def read_sweeps(*, session: Session, limit: int = 100, offset: int = 0) -> tuple[list[Sweep], int]:
+    """Sweeps, newest first, and how many there are."""
+    count = session.scalar(select(func.count()).select_from(Sweep)) or 0
+    sweeps = session.scalars(
+        select(Sweep).order_by(Sweep.id.desc()).limit(limit).offset(offset)
+    ).all()
+    return list(sweeps), count
+
+
+def read_sweep_runs(
+    *, session: Session, sweep_ids: Sequence[int]
+) -> dict[int, list[tuple[int, str]]]:
+    """Sweep id -> ``(run id, status)`` of its runs, in id order."""
+    result: dict[int, list[tuple[int, str]]] = {sweep_id: [] for sweep_id in sweep_ids}
+    if not sweep_ids:
+        return result
+    rows = session.execute(
+        select(Run.sweep_id, Run.id, Run.status).where(Run.sweep_id.in_(sweep_ids)).order_by(Run.id)
+    ).all()
+    for sweep_id, run_id, run_status in rows:
+        result[sweep_id].append((run_id, run_status))
+    return result
+
+
+def mark_sweep_cancelled(*, session: Session, sweep: Sweep) -> list[int]:
+    """Flag every queued or running run of the sweep for cancellation; returns their ids. Caller commits."""
+    if sweep.cancelled_at is None:
+        sweep.cancelled_at = utc_now()
+    active = session.scalars(
+        select(Run.id)
+        .where(Run.sweep_id == sweep.id, Run.status.in_(ACTIVE_STATUSES))
+        .order_by(Run.id)
+    ).all()
+    flagged = []
+    for run_id in active:
+        if request_cancel(session=session, run_id=run_id) is not None:
+            flagged.append(run_id)
+    return flagged

@@ -13,8 +13,21 @@ SQLite is used by the API process and by every worker process at once. Three thi
   between two checkpoints and a commit from different connections. Only one connection at a time checkpoints:
   :func:`checkpoint_wal`, called by the service's scheduler thread (and by ``rewardlab train`` when it ends).
 
-None of this changes the SQL: crud issues the same statements against PostgreSQL, where the listeners are not
-installed.
+On PostgreSQL the same two kinds of session get the same guarantees, from the server's own means:
+
+* Writers take turns: every transaction of a writing session first takes one transaction-scoped advisory lock,
+  :data:`POSTGRES_WRITE_LOCK_KEY` (PostgreSQL's BEGIN IMMEDIATE). Besides giving crud the serialised writers
+  it was written for, this keeps the SSE event ids in commit order: ``run_events.id`` comes from a sequence,
+  and two concurrent writers could otherwise commit ids 11 then 10, so that a stream that had read 11 would
+  never send 10. The lock is released only after the commit is visible, so the next writer's ids are always
+  larger than every id a reader can already see. A lock taken first in every writer cannot deadlock with
+  row locks, as one taken in the middle of a transaction could.
+* Readers see one snapshot (``REPEATABLE READ, READ ONLY``), as a SQLite read transaction does; under the
+  default READ COMMITTED every statement would see newer commits than the one before (a metric key added
+  between reading the keys and reading the points), and a read-only session cannot insert an event without
+  the lock by mistake.
+
+None of this changes the SQL: crud issues the same statements on both.
 """
 
 from __future__ import annotations
@@ -25,13 +38,20 @@ from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
 
 SQLITE_BUSY_TIMEOUT_MS = 60_000
-"""How long a writer waits for the write lock before giving up; transactions here last milliseconds."""
+"""How long a writer waits for the write lock before giving up; transactions here last milliseconds (the
+same on PostgreSQL, as the transaction's ``lock_timeout``)."""
+POSTGRES_CONNECT_TIMEOUT_S = 10
+"""How long to wait for a PostgreSQL server to answer a new connection (libpq waits forever by default)."""
 BEGIN_MODE_OPTION = "rewardlab_sqlite_begin"
-"""Execution option naming the BEGIN a connection emits on SQLite (``IMMEDIATE`` unless read-only)."""
+"""Execution option naming the kind of transaction a connection begins: ``DEFERRED`` (read-only) or, by
+default, a writer's (``BEGIN IMMEDIATE`` on SQLite, the write lock on PostgreSQL)."""
+POSTGRES_WRITE_LOCK_KEY = 0x524C5752  # "RLWR"
+"""``pg_advisory_xact_lock`` key that every writing transaction on PostgreSQL takes first (the write lock)."""
 
 
 def make_engine(database_url: str, *, pool_size: int = 20) -> Engine:
-    """An engine for ``database_url``; on SQLite with WAL, foreign keys, a busy timeout and BEGIN IMMEDIATE.
+    """An engine for ``database_url``; on SQLite with WAL, foreign keys, a busy timeout and BEGIN IMMEDIATE;
+    on PostgreSQL with the write lock and snapshot readers (see the module docstring).
 
     Build a new one in every process (an engine's pooled connections must not cross a fork or a spawn).
 
@@ -40,8 +60,29 @@ def make_engine(database_url: str, *, pool_size: int = 20) -> Engine:
         pool_size: connections kept open; the API serves many concurrent readers.
     """
     url = make_url(database_url)
+    if url.get_backend_name() == "postgresql":
+        # Every connection is a server process here: the API's 20 + 20 match its thread pool (40 requests
+        # at once), a worker's 2 + 2 its recorder and heartbeat; the server's default max_connections is 100.
+        # A server connection can be closed under the pool (a restarted server, an idle timeout): pre-ping
+        # replaces it at checkout instead of failing the request.
+        connect_args = (
+            {}
+            if "connect_timeout" in url.query
+            else {"connect_timeout": POSTGRES_CONNECT_TIMEOUT_S}
+        )
+        engine = create_engine(
+            url,
+            connect_args=connect_args,
+            pool_size=pool_size,
+            max_overflow=pool_size,
+            pool_pre_ping=True,
+        )
+        _install_postgresql_listeners(engine)
+        return engine
     if url.get_backend_name() != "sqlite":
-        return create_engine(url, pool_size=pool_size, max_overflow=pool_size, pool_pre_ping=True)
+        raise ValueError(
+            f"unsupported run store {url.get_backend_name()!r}: use sqlite:///path or postgresql+psycopg://..."
+        )
     if url.database in (None, "", ":memory:"):
         raise ValueError(
             "the run store must be a SQLite file (worker processes open it too), not an in-memory database"
@@ -57,7 +98,8 @@ def make_engine(database_url: str, *, pool_size: int = 20) -> Engine:
 
 
 def read_only(engine: Engine) -> Engine:
-    """The same engine and pool, emitting a plain (deferred) BEGIN: for sessions that never write."""
+    """The same engine and pool for sessions that never write: a plain (deferred) BEGIN on SQLite, a
+    ``REPEATABLE READ, READ ONLY`` transaction without the write lock on PostgreSQL."""
     return engine.execution_options(**{BEGIN_MODE_OPTION: "DEFERRED"})
 
 
@@ -81,6 +123,21 @@ def _install_sqlite_listeners(engine: Engine) -> None:
     def _on_begin(connection: Any) -> None:
         mode = connection.get_execution_options().get(BEGIN_MODE_OPTION, "IMMEDIATE")
         connection.exec_driver_sql("BEGIN" if mode == "DEFERRED" else "BEGIN IMMEDIATE")
+
+
+def _install_postgresql_listeners(engine: Engine) -> None:
+    @event.listens_for(engine, "begin")
+    def _on_begin(connection: Any) -> None:
+        # The first statement of the transaction (the driver emits BEGIN itself just before it).
+        if connection.get_execution_options().get(BEGIN_MODE_OPTION) == "DEFERRED":
+            connection.exec_driver_sql("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ, READ ONLY")
+        else:
+            # lock_timeout first (set_config's true: for this transaction only), so that a writer gives up
+            # after the same wait as on SQLite rather than hanging behind a stuck one.
+            connection.exec_driver_sql(
+                f"SELECT set_config('lock_timeout', '{SQLITE_BUSY_TIMEOUT_MS}ms', true), "
+                f"pg_advisory_xact_lock({POSTGRES_WRITE_LOCK_KEY})"
+            )
 
 
 def checkpoint_wal(engine: Engine) -> None:

@@ -3,7 +3,11 @@
 A run's live state (status, heartbeat, env steps, summary) is one row of ``runs``; its measurements are
 ``metric_points`` (one row per key and env step) and ``episode_points`` (one row per finished episode);
 ``run_events`` is the append-only log that the Server-Sent Events streams replay by id; ``rollouts`` are the
-episodes of a run's checkpoints computed for the 3D viewer (their data lives in files under the run's folder).
+episodes of a run's checkpoints computed for the 3D viewer (their data lives in files under the run's folder);
+``sweeps`` are grids of runs submitted together.
+
+The schema is changed only by a migration in ``app/db/migrations/versions`` (a test checks these models and
+the migrations' head agree).
 """
 
 from __future__ import annotations
@@ -60,7 +64,9 @@ class UTCDateTime(TypeDecorator[dt.datetime]):
 class Base(DeclarativeBase):
     type_annotation_map: ClassVar[dict[Any, Any]] = {
         dict[str, Any]: JSON,
+        dict[str, Any] | None: JSON,
         list[dict[str, str]]: JSON,
+        list[dict[str, Any]]: JSON,
         dt.datetime: UTCDateTime,
     }
 
@@ -101,6 +107,13 @@ class Run(Base):
     run_dir: Mapped[str | None] = mapped_column(Text, default=None)
     owns_run_dir: Mapped[bool] = mapped_column(Boolean, default=False)
     """Whether deleting the run deletes ``run_dir`` (true for service runs; a CLI ``--out`` folder is the user's)."""
+    sweep_id: Mapped[int | None] = mapped_column(
+        ForeignKey("sweeps.id", name="fk_runs_sweep_id", ondelete="SET NULL"),
+        index=True,
+        default=None,
+    )
+    sweep_point: Mapped[dict[str, Any] | None] = mapped_column(default=None)
+    """The run's point of its sweep's grid: axis -> value label (``{"method": "ppo", "seed": 2}``)."""
 
     tags: Mapped[list[RunTag]] = relationship(
         back_populates="run",
@@ -223,10 +236,17 @@ class RunEvent(Base):
     created_at: Mapped[dt.datetime] = mapped_column(default=utc_now)
 
 
-class SchemaInfo(Base):
-    """One row: the schema version the database was last upgraded to."""
+class Sweep(Base):
+    """A grid of runs submitted together (``POST /api/sweeps``); its runs point back with ``sweep_id``."""
 
-    __tablename__ = "schema_info"
+    __tablename__ = "sweeps"
+    __table_args__ = ({"sqlite_autoincrement": True},)
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    version: Mapped[int] = mapped_column(Integer)
+    name: Mapped[str] = mapped_column(String(64))
+    spec: Mapped[dict[str, Any]] = mapped_column()
+    """The sweep as submitted (base run and grid), normalised."""
+    axes: Mapped[list[dict[str, Any]]] = mapped_column()
+    """The grid's axes in order: ``[{"name": "method", "values": ["ppo", "implicit"]}, ...]`` (value labels)."""
+    created_at: Mapped[dt.datetime] = mapped_column(default=utc_now, index=True)
+    cancelled_at: Mapped[dt.datetime | None] = mapped_column(default=None)

@@ -1,81 +1,96 @@
-"""Schema creation and upgrades, run at every start of the service and of ``rewardlab train``.
+"""``upgrade_schema(engine)``: bring the run store to the newest schema, at every start of the service and of
+``rewardlab train``.
 
-Upgrades are additive: new tables are created, and columns that a newer model declares but an older database
-lacks are added (with their scalar default for existing rows). That covers the changes this schema is expected
-to see; a change that needs data rewritten gets a numbered step in ``_UPGRADE_STEPS``.
+Schema versions are Alembic revisions (``app/db/migrations/versions``), the same on SQLite and PostgreSQL. A
+new database gets every revision; one made by a RewardLab from before migrations (it has ``schema_info``
+instead of ``alembic_version``) is stamped with ``0001``, the schema that version made, and upgraded from
+there, in place, keeping its runs.
+
+Several processes may start at once on one store (the service, a ``rewardlab train``): the whole upgrade runs
+in one transaction that first takes the store's write lock (``BEGIN IMMEDIATE`` on SQLite, the advisory
+write lock on PostgreSQL: see :mod:`app.db.engine`), so one of them migrates and the others then find nothing to do. DDL is transactional on both
+engines, so a failed migration leaves the store as it was.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
-from typing import cast
+from pathlib import Path
 
-from sqlalchemy import Column, Connection, Engine, Table, inspect, select, text
-
-from app.db.models import Base, SchemaInfo
+from alembic import command
+from alembic.config import Config
+from alembic.runtime.migration import MigrationContext
+from alembic.script import ScriptDirectory
+from sqlalchemy import Connection, Engine, inspect, text
 
 logger = logging.getLogger(__name__)
 
-SCHEMA_VERSION = 1
-"""Bump with a new entry in ``_UPGRADE_STEPS`` when an upgrade needs more than added tables and columns."""
-
-_SCHEMA_INFO = cast(Table, SchemaInfo.__table__)
-
-_UPGRADE_STEPS: dict[int, Callable[[Connection], None]] = {}
-"""``version -> step`` that brings a database from ``version - 1`` to ``version``."""
+MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
+PRE_MIGRATION_REVISION = "0001"
+"""The revision that equals the schema of the last version before migrations (``schema_info`` version 1)."""
 
 
-def upgrade_schema(engine: Engine) -> int:
-    """Create missing tables and columns, run pending upgrade steps; returns the schema version.
+class SchemaError(RuntimeError):
+    """The store cannot be upgraded (made by a newer RewardLab, or not a RewardLab store)."""
 
-    Safe to call from several processes at once: on SQLite it runs in one ``BEGIN IMMEDIATE`` transaction.
+
+def alembic_config(connection: Connection | None = None) -> Config:
+    """Alembic's configuration for the migrations shipped in the package, bound to ``connection``."""
+    config = Config()
+    config.set_main_option("script_location", str(MIGRATIONS_DIR))
+    if connection is not None:
+        config.attributes["connection"] = connection
+    return config
+
+
+def head_revision() -> str:
+    """The newest revision: what :func:`upgrade_schema` brings every store to."""
+    head = ScriptDirectory.from_config(alembic_config()).get_current_head()
+    assert head is not None  # the package ships at least one revision
+    return head
+
+
+def current_revision(connection: Connection) -> str | None:
+    """The store's revision, or None for a store that Alembic has not stamped."""
+    return MigrationContext.configure(connection).get_current_revision()
+
+
+def upgrade_schema(engine: Engine) -> str:
+    """Run the pending migrations (stamping a pre-migration store first); returns the revision reached.
+
+    Raises:
+        SchemaError: the store is newer than this RewardLab, or has tables but is not a RewardLab store.
     """
+    head = head_revision()
     with engine.begin() as connection:
-        Base.metadata.create_all(connection)
-        _add_missing_columns(connection)
-        info = connection.execute(select(SchemaInfo).where(SchemaInfo.id == 1)).first()
-        version = info.version if info is not None else 0
-        if info is None:
-            connection.execute(_SCHEMA_INFO.insert().values(id=1, version=SCHEMA_VERSION))
-            return SCHEMA_VERSION
-        for step_version in range(version + 1, SCHEMA_VERSION + 1):
-            step = _UPGRADE_STEPS.get(step_version)
-            if step is not None:
-                logger.info("upgrading the run store to schema version %d", step_version)
-                step(connection)
-        if version < SCHEMA_VERSION:
-            connection.execute(
-                _SCHEMA_INFO.update().where(_SCHEMA_INFO.c.id == 1).values(version=SCHEMA_VERSION)
+        config = alembic_config(connection)
+        revision = current_revision(connection)
+        if revision is None and _is_pre_migration_store(connection):
+            logger.info("stamping a run store from before migrations as revision 0001")
+            command.stamp(config, PRE_MIGRATION_REVISION)
+            revision = PRE_MIGRATION_REVISION
+        known = {script.revision for script in ScriptDirectory.from_config(config).walk_revisions()}
+        if revision is not None and revision not in known:
+            raise SchemaError(
+                f"the run store is at schema revision {revision!r}, which this RewardLab does not know "
+                f"(its newest is {head!r}): it was made by a newer version; upgrade RewardLab"
             )
-        return max(version, SCHEMA_VERSION)
+        if revision != head:
+            logger.info("upgrading the run store from revision %s to %s", revision, head)
+            command.upgrade(config, "head")
+    return head
 
 
-def _add_missing_columns(connection: Connection) -> None:
-    inspector = inspect(connection)
-    for table in Base.metadata.sorted_tables:
-        existing = {c["name"] for c in inspector.get_columns(table.name)}
-        for column in table.columns:
-            if column.name not in existing:
-                logger.info("adding column %s.%s", table.name, column.name)
-                connection.execute(text(_add_column_sql(connection, table.name, column)))
-
-
-def _add_column_sql(connection: Connection, table_name: str, column: Column[object]) -> str:
-    preparer = connection.dialect.identifier_preparer
-    column_type = column.type.compile(dialect=connection.dialect)
-    sql = f"ALTER TABLE {preparer.quote(table_name)} ADD COLUMN {preparer.quote(column.name)} {column_type}"
-    default = getattr(column.default, "arg", None)
-    if callable(default):
-        default = None  # a Python-side factory (utc_now, dict): existing rows get NULL
-    if isinstance(default, bool):
-        sql += (
-            f" DEFAULT {int(default)}"
-            if connection.dialect.name == "sqlite"
-            else f" DEFAULT {default}"
+def _is_pre_migration_store(connection: Connection) -> bool:
+    tables = set(inspect(connection).get_table_names())
+    if not tables:
+        return False
+    if "schema_info" not in tables or "runs" not in tables:
+        raise SchemaError(
+            "the database has tables but no RewardLab schema version (neither alembic_version nor "
+            f"schema_info): {', '.join(sorted(tables))}; point RewardLab at a new or a RewardLab store"
         )
-    elif isinstance(default, int | float):
-        sql += f" DEFAULT {default!r}"
-    elif isinstance(default, str):
-        sql += " DEFAULT '" + default.replace("'", "''") + "'"
-    return sql
+    version = connection.execute(text("SELECT version FROM schema_info WHERE id = 1")).scalar()
+    if version != 1:
+        raise SchemaError(f"unknown pre-migration schema version {version!r} (expected 1)")
+    return True

@@ -1,7 +1,8 @@
 """``run_job``: the body of one worker process. It trains one stored run and records everything it yields.
 
-It runs in a process started with the ``spawn`` method, so it builds its own engine and imports torch itself;
-nothing but the run id and a few settings crosses the process boundary.
+It runs in a process started with the ``spawn`` method (local backend) or in a Ray worker process (Ray backend),
+so it builds its own engine and imports torch itself; nothing but the run id and a few settings crosses the
+process boundary.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from app.db import crud
 from app.db.engine import make_engine
 from app.run_config import build_train_config
 from app.worker.recording import Heartbeat, RunRecorder, describe_exception, train_and_record
+from app.worker.recovery import this_host
 
 logger = logging.getLogger(__name__)
 
@@ -29,6 +31,7 @@ def run_job(
     runs_dir: str,
     heartbeat_interval_s: float = 2.0,
     niceness: int = 0,
+    record_worker: bool = False,
 ) -> None:
     """Train run ``run_id`` (already marked ``running`` by the runner) and record its events.
 
@@ -38,12 +41,18 @@ def run_job(
         runs_dir: the run's checkpoints go to ``runs_dir/<run_id>/``.
         heartbeat_interval_s: seconds between heartbeats.
         niceness: ``os.nice`` increment, so training yields the CPU to the API process.
+        record_worker: store this process's pid and host on the run. The Ray backend sets it: only the
+            worker knows which node and process Ray placed it in (the local runner records its children).
     """
     # Ctrl-C in the terminal of `rewardlab serve` reaches the whole process group: the service, not the
     # keyboard, decides what happens to its workers (it marks them interrupted and stops them).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if niceness:
         os.nice(niceness)
+    # Before the torch import, so the service can name (and a user can kill) the worker at once.
+    if record_worker and not _record_worker(database_url=database_url, run_id=run_id):
+        logger.error("run %d is gone, or an earlier attempt of this task trained it", run_id)
+        return
     import torch  # after the signal set-up: importing torch takes a second or two
 
     # Small networks on few cores: one thread is fastest, and workers must not fight over cores.
@@ -55,6 +64,9 @@ def run_job(
         engine=engine,
         run_id=run_id,
         interval_s=heartbeat_interval_s,
+        # A Ray worker has no multiprocessing parent to watch: Ray ends the tasks of a driver that died, and
+        # the recorder stops at the next event once the run left ``running`` (cancelled, or ended by the
+        # restarted service's reconciliation).
         orphaned=(lambda: not parent.is_alive()) if parent is not None else (lambda: False),
     )
     try:
@@ -76,4 +88,23 @@ def run_job(
         train_and_record(engine=engine, run_id=run_id, config=config)
     finally:
         heartbeat.stop()
+        engine.dispose()
+
+
+def _record_worker(*, database_url: str, run_id: int) -> bool:
+    """Store this process as the run's worker; False if an earlier worker already took the run.
+
+    Ray may run a task again after its worker died although the runner asks for ``max_retries=0``: it
+    retries a task its memory monitor killed under a separate out-of-memory retry budget. A second attempt
+    would record the run's metrics twice.
+    """
+    engine = make_engine(database_url, pool_size=1)
+    try:
+        with Session(engine) as session, session.begin():
+            run = crud.read_run(session=session, run_id=run_id)
+            if run is None or run.worker_pid is not None:
+                return False
+            crud.set_worker_pid(session=session, run_id=run_id, pid=os.getpid(), host=this_host())
+            return True
+    finally:
         engine.dispose()

@@ -1,8 +1,8 @@
 """Finding runs left ``running`` without a live worker, and ending them with a reason.
 
 Used by the service at start (after a crash of the API process, its workers' runs must not stay running) and
-by the local runner's periodic sweep (a ``rewardlab train`` process killed mid-run). The runner watches its own
-worker processes directly; this module judges the rest from what the store knows: the host and pid of the
+by the runners' periodic sweeps (a ``rewardlab train`` process killed mid-run). A runner watches its own
+workers directly; this module judges the rest from what the store knows: the host and pid of the
 worker and of the service that launched it, and the age of the last heartbeat.
 """
 

@@ -46,6 +46,8 @@ class WorkerStatus:
     state: Literal["not_started", "running", "exited"]
     pid: int | None = None
     exitcode: int | None = None
+    host: str | None = None
+    """The worker's host where the launcher knows it (Ray: as the worker reported it; local: None)."""
 
 
 class Runner(Protocol):
@@ -137,7 +139,7 @@ class LocalProcessRunner:
     def from_settings(cls, settings: Settings) -> LocalProcessRunner:
         return cls(
             database_url=settings.database_url,
-            runs_dir=settings.runs_dir,
+            runs_dir=settings.artifact_root,
             max_workers=settings.max_workers,
             heartbeat_interval_s=settings.heartbeat_interval_s,
             stale_heartbeat_s=settings.stale_heartbeat_s,

@@ -1,7 +1,8 @@
-// Compare (#/compare?runs=1,2,3): overlay runs, group them by any config keys with seeds collapsed, draw each
-// group's mean +- standard error, and tabulate final value and area under the curve per group and per run.
+// Compare (#/compare?runs=1,2,3, or #/compare?sweep=4 for every run of a sweep): overlay runs, group them by
+// any config keys with seeds collapsed (a sweep: by its axes), draw each group's mean +- standard error, and
+// tabulate final value and area under the curve per group and per run.
 
-import { getRun, getRunMetrics, listRuns } from "../api.js";
+import { cancelSweep, getRun, getRunMetrics, getSweep, listRuns, listSweeps } from "../api.js";
 import { getDefaultsByMethod } from "../catalog.js";
 import { LineChart, PALETTE, withAlpha } from "../charts.js";
 import { field, h, setChildren } from "../dom.js";
@@ -37,6 +38,12 @@ const FINAL_POINTS = 10;
 
 export async function mount(root, { query, navigate }) {
   document.title = "Compare · RewardLab";
+  const sweepId = Number(query.get("sweep"));
+  if (Number.isInteger(sweepId) && sweepId > 0) {
+    const page = new ComparePage(root, [], query, navigate, sweepId);
+    await page.start();
+    return () => page.destroy();
+  }
   const ids = (query.get("runs") || "")
     .split(",")
     .map((s) => Number(s.trim()))
@@ -51,12 +58,24 @@ export async function mount(root, { query, navigate }) {
 }
 
 async function renderPicker(root, navigate) {
-  const { data: runs } = await listRuns({ limit: 200 });
+  const [{ data: runs }, { data: sweeps }] = await Promise.all([listRuns({ limit: 200 }), listSweeps({ limit: 50 })]);
   const chosen = new Set();
   const button = h("button", { type: "button", class: "btn btn-primary", disabled: true, onclick: () => navigate(`/compare?runs=${[...chosen].sort((a, b) => a - b).join(",")}`) }, "Compare");
   setChildren(
     root,
     h("header", { class: "page-header" }, h("div", {}, h("h1", {}, "Compare"), h("p", { class: "subtitle" }, "Pick runs to overlay, or select them on the Runs page.")), h("div", { class: "header-actions" }, button)),
+    sweeps.length
+      ? h(
+          "section",
+          { class: "card picker", "aria-label": "Sweeps" },
+          h("h2", { class: "card-title" }, "Sweeps"),
+          h(
+            "ul",
+            { class: "picker-list" },
+            sweeps.map((sweep) => h("li", {}, h("a", { href: `#/compare?sweep=${sweep.id}` }, `Sweep ${sweep.id} · ${sweep.name} · ${sweep.num_runs} runs `), statusBadge(sweep.status))),
+          ),
+        )
+      : null,
     runs.length
       ? h(
           "section",
@@ -91,9 +110,11 @@ async function renderPicker(root, navigate) {
 }
 
 class ComparePage {
-  constructor(root, ids, query, navigate) {
+  constructor(root, ids, query, navigate, sweepId = null) {
     this.root = root;
     this.ids = ids;
+    this.sweepId = sweepId;
+    this.sweep = null;
     this.query = query;
     this.navigate = navigate;
     this.metric = query.get("metric") || METRICS[0][0];
@@ -106,21 +127,41 @@ class ComparePage {
     this.unsubscribe = events.subscribe((event) => this.onEvent(event));
   }
 
+  async loadRuns() {
+    if (this.sweepId === null) {
+      const runs = await Promise.all(this.ids.map((id) => getRun(id).catch(() => null)));
+      this.missing = this.ids.filter((_, i) => runs[i] === null);
+      return runs.filter(Boolean);
+    }
+    const [sweep, { data: runs }] = await Promise.all([getSweep(this.sweepId), listRuns({ sweep: this.sweepId, limit: 1000, sort: "id" })]);
+    this.sweep = sweep;
+    this.ids = runs.map((r) => r.id);
+    this.missing = [];
+    return runs;
+  }
+
   async start() {
-    const [runs, defaults] = await Promise.all([
-      Promise.all(this.ids.map((id) => getRun(id).catch(() => null))),
-      getDefaultsByMethod(),
-    ]);
+    let runs;
+    let defaults;
+    try {
+      [runs, defaults] = await Promise.all([this.loadRuns(), getDefaultsByMethod()]);
+    } catch (error) {
+      if (this.sweepId === null) throw error;
+      setChildren(this.root, h("header", { class: "page-header" }, h("h1", {}, "Compare")), h("p", { class: "empty-state", role: "alert" }, `Sweep ${this.sweepId}: ${error.message}`));
+      return;
+    }
     if (this.destroyed) return;
-    this.missing = this.ids.filter((_, i) => runs[i] === null);
-    this.runs = runs.filter(Boolean);
+    this.runs = runs;
     this.defaults = defaults;
     const hyper = new Set();
     for (const run of this.runs) for (const key of Object.keys(run.config || {})) hyper.add(key);
-    this.candidateKeys = [...BASE_KEYS, ...[...hyper].sort()];
+    const axes = this.sweep ? this.sweep.axes.map((a) => a.name).filter((name) => name !== "seed") : [];
+    this.candidateKeys = [...new Set([...axes, ...BASE_KEYS, ...[...hyper].sort()])];
     this.groupKeys = this.query.has("group")
       ? this.query.get("group").split(",").filter((k) => this.candidateKeys.includes(k))
-      : differingKeys(this.runs, this.candidateKeys, this.defaults);
+      : this.sweep
+        ? this.sweep.axes.filter((a) => a.name !== "seed" && a.values.length > 1).map((a) => a.name)
+        : differingKeys(this.runs, this.candidateKeys, this.defaults);
     this.render();
     await this.loadMetric();
     this.loaded = true;
@@ -185,13 +226,19 @@ class ComparePage {
     this.chartTitle = h("h2", { class: "card-title" });
     this.summaryHost = h("div", { class: "table-scroll" });
     this.runsHost = h("div", { class: "table-scroll" });
+    this.sweepHost = h("div", { class: "sweep-status", dataset: { sweep: this.sweepId ?? "" } });
+    this.cancelSweepButton = h("button", { type: "button", class: "btn btn-danger", onclick: () => this.cancelSweep() }, "Cancel sweep");
+    const title = this.sweep ? `Sweep ${this.sweep.id}: ${this.sweep.name}` : "Compare";
+    const subtitle = this.sweep
+      ? `${this.runs.length} runs over ${this.sweep.axes.map((a) => `${a.name} (${a.values.length})`).join(" × ")}; seeds are collapsed into their group.`
+      : `${this.runs.length} run${this.runs.length === 1 ? "" : "s"}${this.missing.length ? ` (not found: ${this.missing.join(", ")})` : ""}; seeds are always collapsed into their group.`;
     setChildren(
       this.root,
       h(
         "header",
         { class: "page-header" },
-        h("div", {}, h("h1", {}, "Compare"), h("p", { class: "subtitle" }, `${this.runs.length} run${this.runs.length === 1 ? "" : "s"}${this.missing.length ? ` (not found: ${this.missing.join(", ")})` : ""}; seeds are always collapsed into their group.`)),
-        h("div", { class: "header-actions" }, h("a", { class: "btn btn-secondary", href: "#/runs" }, "Change selection")),
+        h("div", {}, h("h1", {}, title), h("p", { class: "subtitle" }, subtitle), this.sweep ? this.sweepHost : null),
+        h("div", { class: "header-actions" }, this.sweep ? this.cancelSweepButton : null, h("a", { class: "btn btn-secondary", href: this.sweep ? `#/runs?tag=sweep:${this.sweep.id}` : "#/runs" }, this.sweep ? "Runs of this sweep" : "Change selection")),
       ),
       h(
         "section",
@@ -213,9 +260,34 @@ class ComparePage {
     this.chart = new LineChart(chartBody, { height: 320, ariaLabel: "Runs compared against env steps", emptyText: "No points yet" });
   }
 
+  renderSweepStatus() {
+    if (!this.sweep) return;
+    const counts = {};
+    for (const run of this.runs) counts[run.status] = (counts[run.status] || 0) + 1;
+    const active = (counts.queued || 0) + (counts.running || 0);
+    setChildren(
+      this.sweepHost,
+      Object.entries(counts)
+        .sort()
+        .map(([status, n]) => h("span", { class: "sweep-count" }, statusBadge(status), ` ${n} `)),
+    );
+    this.cancelSweepButton.disabled = active === 0;
+  }
+
+  async cancelSweep() {
+    this.cancelSweepButton.disabled = true;
+    try {
+      this.sweep = await cancelSweep(this.sweep.id);
+    } catch (error) {
+      this.cancelSweepButton.disabled = false;
+      throw error;
+    }
+    await this.refreshRuns();
+  }
+
   syncUrl() {
     const params = new URLSearchParams({
-      runs: this.ids.join(","),
+      ...(this.sweep ? { sweep: String(this.sweep.id) } : { runs: this.ids.join(",") }),
       metric: this.metric,
       group: this.groupKeys.join(","),
       smoothing: String(this.smoothing),
@@ -299,6 +371,7 @@ class ComparePage {
     this.drawChart(lines);
     this.renderSummary(summaries);
     this.renderRuns(perRun);
+    this.renderSweepStatus();
   }
 
   drawChart(lines) {

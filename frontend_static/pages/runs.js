@@ -68,7 +68,7 @@ class RunsPage {
     this.statusFilter = h("select", { id: "filter-status" }, h("option", { value: "" }, "All"), STATUSES.map((s) => h("option", { value: s }, s)));
     this.envFilter = h("select", { id: "filter-env" }, h("option", { value: "" }, "All"), envs.map((e) => h("option", { value: e.id }, e.id)));
     this.methodFilter = h("select", { id: "filter-method" }, h("option", { value: "" }, "All"), methods.map((m) => h("option", { value: m.id }, m.id)));
-    this.tagFilter = h("input", { id: "filter-tag", type: "text", placeholder: "any" });
+    this.tagFilter = h("input", { id: "filter-tag", type: "text", placeholder: "any", value: query.get("tag") || "" });
     this.searchFilter = h("input", { id: "filter-search", type: "search", placeholder: "id, helper, notes…" });
     for (const control of [this.statusFilter, this.envFilter, this.methodFilter]) control.addEventListener("change", () => this.load());
     this.tagFilter.addEventListener("input", debounce(() => this.load(), 300));

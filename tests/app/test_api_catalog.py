@@ -1,7 +1,11 @@
 """GET /api/health, /api/envs, /api/methods, /api/presets, the docs and the static frontend."""
 
+import pytest
+
 import core
 from app.presets import EXPERIMENTS, PRESET_METHODS
+
+pytestmark = pytest.mark.all_stores
 
 
 def test_health_is_ok(client):

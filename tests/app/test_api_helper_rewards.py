@@ -2,6 +2,8 @@
 
 import pytest
 
+pytestmark = pytest.mark.all_stores
+
 
 def test_a_valid_expression_is_accepted(client):
     response = client.post(

@@ -10,7 +10,9 @@ import pytest
 
 from app.config import Settings
 from app.main import create_app
-from tests.service_fixtures import TINY_CONFIG, wait_until
+from tests.service_fixtures import TINY_CONFIG, fresh_store_url, wait_until
+
+pytestmark = pytest.mark.all_stores
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message=".*starlette.testclient.*")
@@ -27,13 +29,13 @@ HOPPER_RUN = {
 
 
 @pytest.fixture(scope="module")
-def hopper_flow(tmp_path_factory):
+def hopper_flow(tmp_path_factory, store, request):
     """One service with real workers, a finished 128-step Hopper run and a ready rollout of it (shared)."""
     tmp = tmp_path_factory.mktemp("rollouts")
     settings = Settings(
         host="127.0.0.1",
-        database_url=f"sqlite:///{tmp / 'app.db'}",
-        runs_dir=tmp / "runs",
+        database_url=fresh_store_url(request, store, tmp),
+        artifact_root=tmp / "runs",
         token=None,
         worker_niceness=0,
         scheduler_tick_s=0.1,

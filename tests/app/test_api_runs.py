@@ -3,6 +3,7 @@ cancel, delete, metrics, CSV and helper weights."""
 
 import csv
 import io
+import json
 
 import pytest
 from sqlalchemy import func, select
@@ -11,6 +12,8 @@ import core
 from app.config import MAX_TOTAL_STEPS
 from app.db import crud
 from app.db.models import MetricPoint, Run, RunEvent
+
+pytestmark = pytest.mark.all_stores
 
 TINY = {"num_steps": 64, "num_minibatches": 2, "num_epochs": 2}
 
@@ -150,6 +153,9 @@ BAD_BODIES = [
     pytest.param({"steps": 100}, ["body", "steps"], "Extra inputs", id="unknown-field"),
     pytest.param({"tags": ["  "]}, ["body", "tags"], "must not be empty", id="empty-tag"),
     pytest.param({"helpers": "upright"}, ["body", "helpers"], "list", id="helpers-not-a-list"),
+    # PostgreSQL's text cannot hold NUL: refused on every store, rather than a 500 on one of them.
+    pytest.param({"notes": "a\x00b"}, ["body", "notes"], "NUL", id="nul-in-notes"),
+    pytest.param({"tags": ["a\x00"]}, ["body", "tags"], "NUL", id="nul-in-tag"),
 ]
 
 
@@ -167,6 +173,18 @@ def test_an_invalid_run_gets_422_naming_the_field_and_nothing_is_stored(
     assert count_rows(session_factory, Run) == 0
     assert count_rows(session_factory, RunEvent) == 0
     assert client.get("/api/runs").json() == {"data": [], "count": 0}
+
+
+@pytest.mark.parametrize("number", ["NaN", "Infinity", "-Infinity"])
+def test_a_non_finite_hyperparameter_gets_422_and_nothing_is_stored(client, fake_runner, number):
+    # Python's JSON parser accepts these tokens; JSON proper (and PostgreSQL's json) has no such numbers.
+    body = json.dumps(run_body()).replace('"config": {', f'"config": {{"learning_rate": {number}, ')
+    response = client.post("/api/runs", content=body, headers={"Content-Type": "application/json"})
+    assert response.status_code == 422, response.json()
+    (error,) = response.json()["detail"]
+    assert error["loc"] == ["body", "config", "learning_rate"] and "finite" in error["msg"]
+    assert fake_runner.started == []
+    assert client.get("/api/runs").json()["count"] == 0
 
 
 def test_every_problem_of_a_run_is_reported_at_once(client):
@@ -252,6 +270,7 @@ def test_patch_changes_tags_and_notes_only(client):
     patched = client.patch(f"/api/runs/{run['id']}", json={"notes": "second thoughts"}).json()
     assert patched["tags"] == ["kept", "new"] and patched["notes"] == "second thoughts"
     assert client.patch(f"/api/runs/{run['id']}", json={"status": "finished"}).status_code == 422
+    assert client.patch(f"/api/runs/{run['id']}", json={"notes": "\x00"}).status_code == 422
     assert client.get(f"/api/runs/{run['id']}").json()["status"] == "queued"
 
 
@@ -289,7 +308,7 @@ def test_cancelling_a_run_that_ended_is_a_conflict(client, session_factory):
 def test_delete_removes_the_run_its_metrics_and_files_then_404(client, session_factory, settings):
     run = client.post("/api/runs", json=run_body()).json()
     other = client.post("/api/runs", json=run_body()).json()
-    run_dir = settings.runs_dir / str(run["id"])
+    run_dir = settings.artifact_root / str(run["id"])
     with session_factory() as session, session.begin():
         crud.claim_run(
             session=session, run_id=run["id"], runner_pid=1, host="h", run_dir=str(run_dir)
@@ -421,3 +440,21 @@ def test_helper_weights_of_a_run_without_learned_weights_are_empty(client):
     assert helpers == [
         {"name": "upright", "steps": [], "mean": [], "p10": [], "p90": [], "flipped_fraction": []}
     ]
+
+
+def test_ids_and_cursors_beyond_32_bits_are_not_found_or_refused_never_a_500(client):
+    huge = 3_000_000_000  # past PostgreSQL's integer columns
+    for path in (
+        f"/api/runs/{huge}",
+        f"/api/runs/{huge}/metrics",
+        f"/api/runs/1/rollouts/{huge}",
+        f"/api/sweeps/{huge}",
+    ):
+        assert client.get(path).status_code == 404, path
+    assert client.post(f"/api/sweeps/{huge}/cancel").status_code == 404
+    assert client.get("/api/runs", params={"sweep": huge}).status_code in (200, 422)
+    listed = client.get("/api/runs", params={"sweep": huge})
+    if listed.status_code == 200:
+        assert listed.json()["count"] == 0
+    else:
+        assert "out of range" in listed.json()["detail"]

@@ -1,13 +1,22 @@
 """Server-Sent Events against a live server: status and metric events, per-run filtering, Last-Event-ID."""
 
 import json
+import random
 import threading
 import time
 
 import httpx
+import pytest
+from sqlalchemy import Engine, select
+from sqlalchemy.orm import Session
 
 import core
 from app.db import crud
+from app.db.engine import make_engine, read_only
+from app.db.models import RunEvent
+from app.db.schema import upgrade_schema
+
+pytestmark = pytest.mark.all_stores
 
 
 class SSEReader:
@@ -177,3 +186,60 @@ def test_streams_need_the_token_which_may_be_a_query_parameter(
             server, "/api/events", headers={"Authorization": "Bearer t0ken"}
         ) as response:
             assert response.status_code == 200
+
+
+WRITERS = 4
+EVENTS_PER_WRITER = 40
+
+
+def follow_events_while_writing(engine: Engine) -> tuple[list[int], list[int]]:
+    """Writer threads append events, each holding its transaction open a moment after the insert, while a
+    reader follows the log by id as an SSE stream does; returns (ids the reader saw, ids stored)."""
+    barrier = threading.Barrier(WRITERS + 1)
+
+    def write(writer: int) -> None:
+        pause = random.Random(writer)
+        barrier.wait()
+        for i in range(EVENTS_PER_WRITER):
+            with Session(engine) as session, session.begin():
+                crud.append_event(
+                    session=session, run_id=1, kind="test", payload={"writer": writer, "i": i}
+                )
+                # The id is taken, the commit is still to come: the window in which another writer's
+                # later id could commit first (and a reader that saw it would never ask for this one).
+                time.sleep(pause.uniform(0, 0.003))
+
+    writers = [threading.Thread(target=write, args=(w,)) for w in range(WRITERS)]
+    for thread in writers:
+        thread.start()
+    seen: list[int] = []
+    cursor = 0
+    barrier.wait()
+    while True:
+        finished = not any(thread.is_alive() for thread in writers)
+        with Session(read_only(engine)) as session, session.begin():
+            batch = [e.id for e in crud.read_events_after(session=session, after_id=cursor)]
+        seen += batch
+        cursor = seen[-1] if seen else cursor
+        if finished and not batch:
+            break
+        # An SSE stream polls too; a busy loop would only starve the writer threads.
+        time.sleep(0.001)
+    for thread in writers:
+        thread.join()
+    with Session(read_only(engine)) as session, session.begin():
+        stored = list(session.scalars(select(RunEvent.id).order_by(RunEvent.id)).all())
+    return seen, stored
+
+
+def test_a_reader_following_event_ids_sees_every_event_of_concurrent_writers_once(settings):
+    # On PostgreSQL, ids come from a sequence and concurrent transactions could commit them out of order;
+    # the engine's write lock keeps commit order and id order the same (see app.db.engine).
+    engine = make_engine(settings.database_url, pool_size=WRITERS + 1)
+    upgrade_schema(engine)
+    try:
+        seen, stored = follow_events_while_writing(engine)
+    finally:
+        engine.dispose()
+    assert len(stored) == WRITERS * EVENTS_PER_WRITER
+    assert seen == stored

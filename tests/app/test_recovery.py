@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import httpx
+import pytest
 from sqlalchemy import update
 from sqlalchemy.orm import Session
 
@@ -16,6 +17,8 @@ from app.db.engine import make_engine
 from app.db.models import Run
 from app.db.schema import upgrade_schema
 from app.worker.recovery import pid_alive, this_host
+
+pytestmark = pytest.mark.all_stores
 
 
 def dead_pid():

@@ -6,14 +6,7 @@ This module imports no torch: the writer processes it spawns import it to find t
 import multiprocessing
 
 from sqlalchemy import (
-    Column,
-    Integer,
-    MetaData,
-    String,
-    Table,
-    create_engine,
     func,
-    inspect,
     select,
     text,
     update,
@@ -22,7 +15,7 @@ from sqlalchemy.orm import Session
 
 from app.db.engine import checkpoint_wal, make_engine, read_only
 from app.db.models import Run, RunEvent, utc_now
-from app.db.schema import SCHEMA_VERSION, upgrade_schema
+from app.db.schema import upgrade_schema
 
 WRITERS = 4
 TRANSACTIONS_PER_WRITER = 40
@@ -98,42 +91,4 @@ def test_several_writer_processes_lose_no_transaction(tmp_path):
             == WRITERS * TRANSACTIONS_PER_WRITER
         )
     checkpoint_wal(engine)
-    engine.dispose()
-
-
-def test_upgrade_adds_missing_tables_and_columns_and_is_idempotent(tmp_path):
-    url = f"sqlite:///{tmp_path / 'old.db'}"
-    # A database from an older version: a runs table without most of today's columns, no other tables.
-    old = create_engine(url)
-    metadata = MetaData()
-    Table(
-        "runs",
-        metadata,
-        Column("id", Integer, primary_key=True),
-        Column("status", String(16)),
-        Column("env", String(128)),
-        Column("method", String(64)),
-        Column("total_steps", Integer),
-        Column("seed", Integer),
-    )
-    metadata.create_all(old)
-    with old.begin() as connection:
-        connection.execute(
-            text(
-                "INSERT INTO runs (status, env, method, total_steps, seed) VALUES ('finished', 'CartPole-v1', 'ppo', 5, 1)"
-            )
-        )
-    old.dispose()
-
-    engine = make_engine(url)
-    assert upgrade_schema(engine) == SCHEMA_VERSION
-    assert upgrade_schema(engine) == SCHEMA_VERSION
-    columns = {c["name"] for c in inspect(engine).get_columns("runs")}
-    assert {"delay", "cancel_requested", "heartbeat_at", "summary", "worker_pid"} <= columns
-    assert {"metric_points", "run_events", "episode_points", "run_tags"} <= set(
-        inspect(engine).get_table_names()
-    )
-    with Session(engine) as session:
-        run = session.get(Run, 1)
-        assert run.status == "finished" and run.delay == 0 and run.cancel_requested is False
     engine.dispose()

@@ -6,6 +6,8 @@ from app.cli import main
 from app.config import Settings, is_loopback_host
 from app.main import create_app
 
+pytestmark = pytest.mark.all_stores
+
 TOKEN = "s3cret-token"
 
 

@@ -18,6 +18,9 @@ from app.db.models import MetricPoint
 from app.main import create_app
 from app.run_config import build_train_config
 from app.worker.recovery import pid_alive
+from tests.service_fixtures import fresh_store_url
+
+pytestmark = pytest.mark.all_stores
 
 TINY = {"num_steps": 64, "num_minibatches": 2, "num_epochs": 2}
 
@@ -106,7 +109,7 @@ BATCH_BODIES = {
 
 
 @pytest.fixture(scope="module")
-def batch(tmp_path_factory):
+def batch(tmp_path_factory, store, request):
     """One service with two worker slots (the default, for two cores) and four runs submitted at once: two
     train together, the third waits for a slot, the fourth is cancelled while queued. Several tests read the
     outcome, because every worker process costs a torch import."""
@@ -115,8 +118,8 @@ def batch(tmp_path_factory):
     root = tmp_path_factory.mktemp("batch")
     settings = Settings(
         host="127.0.0.1",
-        database_url=f"sqlite:///{root / 'app.db'}",
-        runs_dir=root / "runs",
+        database_url=fresh_store_url(request, store, root),
+        artifact_root=root / "runs",
         token=None,
         max_workers=2,
         heartbeat_interval_s=0.5,

@@ -238,6 +238,25 @@ def test_group_runs_without_keys_is_one_group_and_unknown_keys_are_na():
     ]
 
 
+def test_sweep_runs_group_by_their_grid_labels_and_na_where_an_axis_did_not_apply():
+    point = {"helpers": "harmful", "solver": "cg"}
+    runs = [
+        {**_run(1, 1), "sweep_point": {**point, "seed": 1}},
+        {**_run(2, 2), "sweep_point": {**point, "seed": 2}},
+        {
+            **_run(3, 1, method="ppo"),
+            "sweep_point": {"helpers": "harmful", "solver": None, "seed": 1},
+        },
+    ]
+    groups = one("groupRuns", runs, ["helpers", "solver"], DEFAULTS)
+    # The helper set's name, not its expressions; PPO has no solver: n/a, not the implicit default.
+    assert [g["label"] for g in groups] == [
+        "helpers=harmful, solver=cg",
+        "helpers=harmful, solver=n/a",
+    ]
+    assert [[r["id"] for r in g["runs"]] for g in groups] == [[1, 2], [3]]
+
+
 def test_differing_keys_never_include_the_seed():
     runs = [_run(1, 1), _run(2, 2, learning_rate=0.001)]
     keys = ["env", "method", "helpers", "seed", "learning_rate"]

@@ -172,7 +172,7 @@ def create_rollout(
     with session.begin():
         run = _run_or_404(session, run_id)
         step, path = resolve_checkpoint(
-            session, run, Path(settings.runs_dir), rollout_in.checkpoint
+            session, run, Path(settings.artifact_root), rollout_in.checkpoint
         )
         rollout = crud.create_rollout(
             session=session,
@@ -183,7 +183,7 @@ def create_rollout(
             seed=rollout_in.seed,
             max_steps=rollout_in.max_steps,
         )
-        data_dir = run_folder(run, Path(settings.runs_dir)) / "rollouts" / str(rollout.id)
+        data_dir = run_folder(run, Path(settings.artifact_root)) / "rollouts" / str(rollout.id)
         rollout.data_dir = str(data_dir)
         public = rollout_public(rollout)
     rollout_runner.submit(rollout_id=public.id, data_dir=data_dir)

@@ -70,6 +70,8 @@ def run_public(run: Run) -> RunPublic:
         cancel_requested=run.cancel_requested,
         run_dir=run.run_dir,
         summary=RunSummary.model_validate(run.summary or {}),
+        sweep_id=run.sweep_id,
+        sweep_point=run.sweep_point,
     )
 
 
@@ -191,6 +193,7 @@ async def read_runs(
     env: Annotated[str | None, Query(description="Only runs on this env id.")] = None,
     method: Annotated[str | None, Query(description="Only runs of this method.")] = None,
     tag: Annotated[str | None, Query(description="Only runs with this tag.")] = None,
+    sweep: Annotated[int | None, Query(description="Only runs of this sweep.")] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0)] = 0,
     sort: Annotated[
@@ -198,7 +201,7 @@ async def read_runs(
     ] = ("-created_at"),
 ) -> Response:
     """Runs, newest first by default, filtered and paged; ``count`` is the number matching the filters."""
-    key = (tuple(status_filter or ()), env, method, tag, limit, offset, sort)
+    key = (tuple(status_filter or ()), env, method, tag, sweep, limit, offset, sort)
 
     def build() -> tuple[tuple[Any, ...], bytes]:
         # Version and list from one snapshot, so the body is exactly the state the version names.
@@ -213,6 +216,7 @@ async def read_runs(
                 env=env,
                 method=method,
                 tag=tag,
+                sweep_id=sweep,
                 limit=limit,
                 offset=offset,
                 sort=sort,
@@ -289,7 +293,7 @@ def delete_run(
     with session.begin():
         crud.delete_run(session=session, run_id=run_id)
     if run_dir is not None:
-        _remove_run_dir(Path(run_dir), Path(settings.runs_dir))
+        _remove_run_dir(Path(run_dir), Path(settings.artifact_root))
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
