@@ -16,6 +16,26 @@ TINY_CONFIG = {"num_steps": 64, "num_minibatches": 2, "num_epochs": 2}
 """Rollouts of 64 steps: a 256-step CartPole run trains in well under a second once torch is imported."""
 
 
+def run_body(**overrides: Any) -> dict[str, Any]:
+    """A ``POST /api/runs`` body: a 256-step naive CartPole run in tiny rollouts, with ``overrides``."""
+    body: dict[str, Any] = {
+        "env": "CartPole-v1",
+        "method": "naive",
+        "total_steps": 256,
+        "seed": 1,
+        "config": dict(TINY_CONFIG),
+    }
+    body.update(overrides)
+    return body
+
+
+def submit(client: Any, **overrides: Any) -> int:
+    """POST :func:`run_body` with ``overrides``; the new run's id."""
+    response = client.post("/api/runs", json=run_body(**overrides))
+    assert response.status_code == 201, response.json()
+    return response.json()["id"]
+
+
 def service_settings(tmp_path: Path, **overrides: Any) -> Settings:
     """Settings on a fresh ``tmp_path/app.db``, fast timings, never read from REWARDLAB_* variables."""
     values: dict[str, Any] = {

@@ -1,8 +1,8 @@
 """The Ray backend: each run is a Ray task that runs the local backend's worker body, :func:`run_job`.
 
-``RayRunner`` keeps :class:`~app.worker.runner.LocalProcessRunner`'s structure: the database is the source of
-truth, a scheduler thread claims queued runs in FIFO order (``crud.claim_run``) and submits them, watches the
-tasks' refs, enforces cancels and sweeps for orphaned runs. What differs:
+``RayRunner`` shares the local backend's scheduler (:class:`~app.worker.scheduling.SchedulingRunner`): the
+database is the source of truth, a thread claims queued runs in FIFO order and launches them, ends the runs of
+jobs that ended, enforces cancels and sweeps for orphaned runs. What differs:
 
 * Concurrency is the cluster's: a run is claimed (and shows ``running``) only when Ray can place its
   request (``ray_cpus_per_run`` CPUs, ``ray_gpus_per_run`` GPUs) right now, judged each tick from
@@ -60,13 +60,10 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.config import Settings, is_loopback_host
-from app.db import crud
-from app.db.engine import checkpoint_wal, make_engine
 from app.db.models import Run
 from app.worker.job import run_job
 from app.worker.recording import describe_exception
-from app.worker.recovery import end_orphaned_runs, this_host
-from app.worker.runner import ORPHAN_SWEEP_INTERVAL_S, WAL_CHECKPOINT_INTERVAL_S, WorkerStatus
+from app.worker.scheduling import Job, SchedulingRunner, WorkerStatus
 
 logger = logging.getLogger(__name__)
 
@@ -152,24 +149,23 @@ def start_private_cluster(ray: ModuleType, *, num_cpus: int | None) -> None:
         )
 
 
-@dataclass
-class _Task:
-    run_id: int
+@dataclass(kw_only=True)
+class _Task(Job):
     ref: Any  # ray.ObjectRef of run_job's (None) result
     pid: int | None = None
     host: str | None = None
-    cancel_deadline: float | None = None
     killed_at: float | None = None
 
 
-class RayRunner:
+class RayRunner(SchedulingRunner[_Task]):
     """Each run a Ray task (``run_job``), started when the cluster can place it, the rest queued in the store.
 
-    A scheduler thread wakes when a task ends (a done-callback of its ref), on ``start``/``cancel``, or every
-    ``tick_s``, and then: ends the runs of finished or failed tasks (``ray.wait(..., timeout=0)``); force-
-    cancels tasks that did not honour a cancel within ``cancel_grace_s``; ends runs of other services that
-    have no live worker; and submits the oldest queued runs the cluster has room for.
+    The scheduler wakes when a task ends (a done-callback of its ref), on ``start``/``cancel``, or every
+    ``tick_s``; ended tasks are collected with ``ray.wait(..., timeout=0)``.
     """
+
+    thread_name = "rewardlab-ray-scheduler"
+    force_cancel_timeout_s = FORCE_CANCEL_GIVE_UP_S + 5.0
 
     def __init__(
         self,
@@ -188,15 +184,7 @@ class RayRunner:
     ) -> None:
         if cpus_per_run < 0 or gpus_per_run < 0 or cpus_per_run + gpus_per_run <= 0:
             raise ValueError("a run must ask Ray for some CPUs or GPUs")
-        self.database_url = database_url
-        # Absolute: a Ray worker's working directory is not the service's on another node.
-        self.runs_dir = Path(runs_dir).resolve()
         self.address = address.strip()
-        self.heartbeat_interval_s = heartbeat_interval_s
-        self.stale_heartbeat_s = stale_heartbeat_s
-        self.cancel_grace_s = cancel_grace_s
-        self.tick_s = tick_s
-        self.niceness = niceness
         self.cpus_per_run = cpus_per_run
         self.gpus_per_run = gpus_per_run
         self._request = {
@@ -228,21 +216,21 @@ class RayRunner:
             self._owns_ray = True
             logger.info("connected to the Ray cluster at %s", self.address)
         self._remote = self._ray.remote(max_calls=1)(run_job)
-        self._engine = make_engine(database_url, pool_size=2)
-        self._host = this_host()
-        self._pid = os.getpid()
-        self._lock = threading.Lock()
-        self._tasks: dict[int, _Task] = {}
-        self._exited: dict[int, WorkerStatus] = {}
-        self._stopping = threading.Event()
+        # Absolute: a Ray worker's working directory is not the service's on another node.
+        super().__init__(
+            database_url=database_url,
+            runs_dir=Path(runs_dir).resolve(),
+            heartbeat_interval_s=heartbeat_interval_s,
+            stale_heartbeat_s=stale_heartbeat_s,
+            cancel_grace_s=cancel_grace_s,
+            tick_s=tick_s,
+            niceness=niceness,
+        )
         self._wake_event = threading.Event()
         self._warned_no_room = False
-        self._last_sweep = 0.0
-        self._last_checkpoint = time.monotonic()
-        self._thread = threading.Thread(
-            target=self._loop, name="rewardlab-ray-scheduler", daemon=True
-        )
-        self._thread.start()
+        self._lost: list[_Task] = []
+        """Tasks still unresolved ``FORCE_CANCEL_GIVE_UP_S`` after a forced cancel (their node is gone)."""
+        self._start_thread()
 
     @classmethod
     def from_settings(cls, settings: Settings) -> RayRunner:
@@ -260,111 +248,41 @@ class RayRunner:
             niceness=settings.worker_niceness,
         )
 
-    # --- the interface ----------------------------------------------------------------------------------
+    # --- the backend --------------------------------------------------------------------------------------
 
-    def start(self, run_id: int) -> None:
-        logger.debug("run %d queued", run_id)
-        self._wake_event.set()
-
-    def cancel(self, run_id: int, *, force: bool = False) -> None:
-        # Only the scheduler thread cancels tasks; this sets the deadline and, with force, waits for the end.
-        with self._lock:
-            task = self._tasks.get(run_id)
-            if task is not None:
-                now = time.monotonic()
-                deadline = now if force else now + self.cancel_grace_s
-                task.cancel_deadline = min(task.cancel_deadline or deadline, deadline)
-        self._wake_event.set()
-        if force and task is not None:
-            give_up = time.monotonic() + FORCE_CANCEL_GIVE_UP_S + 5.0
-            while time.monotonic() < give_up:
-                with self._lock:
-                    if run_id not in self._tasks:
-                        return
-                time.sleep(0.02)
-            logger.error("run %d: ray task did not end after a forced cancel", run_id)
-
-    def status(self, run_id: int) -> WorkerStatus:
-        with self._lock:
-            task = self._tasks.get(run_id)
-            if task is not None:
-                return WorkerStatus(run_id, "running", task.pid, host=task.host)
-            return self._exited.get(run_id, WorkerStatus(run_id, "not_started"))
-
-    def shutdown(self) -> None:
-        if self._stopping.is_set():
-            return
-        self._stopping.set()
-        self._wake_event.set()
-        self._thread.join(timeout=10)
-        with self._lock:
-            tasks = list(self._tasks.values())
-            self._tasks.clear()
-        for task in tasks:
-            with Session(self._engine) as session, session.begin():
-                crud.transition_run(
-                    session=session,
-                    run_id=task.run_id,
-                    to="interrupted",
-                    from_statuses=("running",),
-                    error="the service shut down while the run was training",
-                )
-        # Marked first: a worker that records one more event sees its run is no longer running and stops.
-        for task in tasks:
-            with contextlib.suppress(Exception):
-                self._ray.cancel(task.ref, force=True)
-        if tasks:
-            with contextlib.suppress(Exception):
-                self._ray.wait([t.ref for t in tasks], num_returns=len(tasks), timeout=5.0)
-        if self._owns_ray:
-            self._ray.shutdown()
+    def _launch(self, run_id: int) -> _Task | None:
         try:
-            checkpoint_wal(self._engine)
-        except Exception:
-            logger.exception("WAL checkpoint at shutdown failed")
-        self._engine.dispose()
+            ref = self._remote.options(
+                num_cpus=self.cpus_per_run,
+                num_gpus=self.gpus_per_run,
+                max_retries=0,
+                name=f"rewardlab-run-{run_id}",
+            ).remote(
+                run_id=run_id,
+                database_url=self.database_url,
+                runs_dir=str(self.runs_dir),
+                heartbeat_interval_s=self.heartbeat_interval_s,
+                niceness=self.niceness,
+                record_worker=True,
+            )
+        except Exception as error:
+            self._fail_to_launch(
+                run_id, f"could not submit a Ray task: {describe_exception(error)}"
+            )
+            return None
+        # Wake the scheduler the moment the task ends rather than at its next tick.
+        ref.future().add_done_callback(lambda _future: self._wake_event.set())
+        logger.info("run %d: submitted as a Ray task", run_id)
+        return _Task(run_id=run_id, ref=ref)
 
-    # --- the scheduler thread ---------------------------------------------------------------------------
-
-    def _loop(self) -> None:
-        while not self._stopping.is_set():
-            try:
-                self._tick()
-            except Exception:  # e.g. the disk is full, or the cluster is briefly unreachable
-                logger.exception("ray scheduler tick failed")
-            self._wake_event.wait(self.tick_s)
-            self._wake_event.clear()
-
-    def _tick(self) -> None:
-        self._collect()
-        self._learn_workers()
-        self._enforce_cancellations()
-        now = time.monotonic()
-        if now - self._last_sweep >= ORPHAN_SWEEP_INTERVAL_S:
-            self._last_sweep = now
-            with self._lock:
-                own = set(self._tasks)
-            with Session(self._engine) as session, session.begin():
-                end_orphaned_runs(
-                    session=session,
-                    own_run_ids=own,
-                    stale_after_s=self.stale_heartbeat_s,
-                    host=self._host,
-                    own_pid=self._pid,
-                )
-        self._start_queued()
-        if now - self._last_checkpoint >= WAL_CHECKPOINT_INTERVAL_S:
-            self._last_checkpoint = now
-            checkpoint_wal(self._engine)
-
-    def _collect(self) -> None:
-        """End the runs of tasks that ended; a run still ``running`` then failed (or was cancelled)."""
-        with self._lock:
-            tasks = list(self._tasks.values())
+    def _collect_ended(self) -> list[tuple[_Task, str]]:
+        tasks = self._own_jobs()
         if not tasks:
-            return
+            return []
+        self._learn_workers(tasks)
         ready, _ = self._ray.wait([t.ref for t in tasks], num_returns=len(tasks), timeout=0)
         done = set(ready)
+        ended = []
         for task in tasks:
             if task.ref not in done:
                 continue
@@ -373,38 +291,10 @@ class RayRunner:
                 self._ray.get(task.ref)  # ready: returns None or raises at once
             except Exception as raised:  # RayTaskError, WorkerCrashedError, TaskCancelledError, ...
                 error = raised
-            self._end(task, error)
-
-    def _end(self, task: _Task, error: BaseException | None) -> None:
-        with Session(self._engine) as session, session.begin():
-            row = session.execute(
-                select(Run.cancel_requested, Run.worker_pid, Run.worker_host).where(
-                    Run.id == task.run_id
-                )
-            ).first()
-            if row is not None and row.worker_pid is not None:
-                task.pid, task.host = row.worker_pid, row.worker_host
-            if row is None:
-                pass  # deleted meanwhile
-            elif row.cancel_requested:
-                crud.transition_run(
-                    session=session, run_id=task.run_id, to="cancelled", from_statuses=("running",)
-                )
-            else:
-                reason = self._describe_end(task, error)
-                if crud.transition_run(
-                    session=session,
-                    run_id=task.run_id,
-                    to="failed",
-                    from_statuses=("running",),
-                    error=reason,
-                ):
-                    logger.warning("run %d failed: %s", task.run_id, reason)
-        with self._lock:
-            self._tasks.pop(task.run_id, None)
-            self._exited[task.run_id] = WorkerStatus(
-                task.run_id, "exited", task.pid, host=task.host
-            )
+            ended.append((task, self._describe_end(task, error)))
+        lost, self._lost = self._lost, []
+        ended += [(task, self._describe_end(task, None)) for task in lost if task.ref not in done]
+        return ended
 
     def _describe_end(self, task: _Task, error: BaseException | None) -> str:
         """``ray worker on HOST (pid N) died: WorkerCrashedError: ...`` and the like, for ``runs.error``."""
@@ -419,10 +309,9 @@ class RayRunner:
             return f"{where} raised {describe_exception(cause) if cause else _first_line(error)}"
         return f"{where} died: {type(error).__name__}: {_first_line(error)}"
 
-    def _learn_workers(self) -> None:
+    def _learn_workers(self, tasks: list[_Task]) -> None:
         """Read the pid and host that new workers recorded (for status() and failure reasons)."""
-        with self._lock:
-            unknown = [t for t in self._tasks.values() if t.pid is None]
+        unknown = [t for t in tasks if t.pid is None]
         if not unknown:
             return
         with Session(self._engine) as session:
@@ -435,47 +324,25 @@ class RayRunner:
         with self._lock:
             for task in unknown:
                 if task.run_id in found:
-                    task.pid, task.host = (
-                        found[task.run_id].worker_pid,
-                        found[task.run_id].worker_host,
-                    )
+                    task.pid = found[task.run_id].worker_pid
+                    task.host = found[task.run_id].worker_host
 
-    def _enforce_cancellations(self) -> None:
-        with self._lock:
-            tasks = list(self._tasks.values())
-        if not tasks:
-            return
-        with Session(self._engine) as session:
-            flagged = set(
-                session.scalars(
-                    select(Run.id).where(
-                        Run.id.in_([t.run_id for t in tasks]), Run.cancel_requested.is_(True)
-                    )
-                ).all()
-            )
+    def _stop(self, task: _Task, *, wait: bool) -> None:
+        """``ray.cancel(force=True)``: kills the worker process (it did not stop at an event in time)."""
         now = time.monotonic()
-        for task in tasks:
-            with self._lock:
-                if task.run_id in flagged and task.cancel_deadline is None:
-                    task.cancel_deadline = now + self.cancel_grace_s
-                due = (
-                    task.cancel_deadline is not None
-                    and now >= task.cancel_deadline
-                    and task.killed_at is None
-                )
-                lost = task.killed_at is not None and now - task.killed_at > FORCE_CANCEL_GIVE_UP_S
-            if due:
-                # Kills the worker process: it did not stop at an event within the grace period.
-                logger.info("run %d: force-cancelling its ray task", task.run_id)
-                with contextlib.suppress(Exception):  # it may have ended meanwhile
-                    self._ray.cancel(task.ref, force=True)
-                with self._lock:
-                    task.killed_at = now
-            elif lost:
-                logger.error(
-                    "run %d: ray task unresolved after a forced cancel; giving up", task.run_id
-                )
-                self._end(task, None)
+        if task.killed_at is None:
+            logger.info("run %d: force-cancelling its ray task", task.run_id)
+            with contextlib.suppress(Exception):  # it may have ended meanwhile
+                self._ray.cancel(task.ref, force=True)
+            task.killed_at = now
+        elif now - task.killed_at > FORCE_CANCEL_GIVE_UP_S and task not in self._lost:
+            logger.error(
+                "run %d: ray task unresolved after a forced cancel; giving up", task.run_id
+            )
+            self._lost.append(task)
+        if wait:
+            with contextlib.suppress(Exception):
+                self._ray.wait([task.ref], timeout=5.0)
 
     def _free_slots(self) -> int:
         """How many more runs the cluster can place now (re-read each time: nodes join and leave)."""
@@ -498,66 +365,24 @@ class RayRunner:
                 {k: v for k, v in total.items() if k in ("CPU", "GPU")},
                 self._request,
             )
-        with self._lock:
-            own = len(self._tasks)
+        own = len(self._own_jobs())
         # Both bounds: available_resources lags a just-submitted task by a report interval, and the total
         # does not know what other jobs on a shared cluster use.
         return max(0, min(capacity - own, runs_that_fit(available)))
 
-    def _start_queued(self) -> None:
-        if self._stopping.is_set():
-            return
-        with Session(self._engine) as session:
-            if not crud.read_queued_run_ids(session=session, limit=1):
-                return
-        free = self._free_slots()
-        if free <= 0:
-            return
-        with Session(self._engine) as session:
-            queued = crud.read_queued_run_ids(session=session, limit=free)
-        for run_id in queued:
-            with Session(self._engine) as session, session.begin():
-                claimed = crud.claim_run(
-                    session=session,
-                    run_id=run_id,
-                    runner_pid=self._pid,
-                    host=self._host,  # the worker replaces it with its own host once it starts
-                    run_dir=str(self.runs_dir / str(run_id)),
-                )
-            if not claimed:  # cancelled meanwhile, or taken by another service on the same store
-                continue
-            self._submit(run_id)
+    def _worker_status(self, task: _Task) -> WorkerStatus:
+        return WorkerStatus(task.run_id, "running", task.pid, host=task.host)
 
-    def _submit(self, run_id: int) -> None:
-        try:
-            ref = self._remote.options(
-                num_cpus=self.cpus_per_run,
-                num_gpus=self.gpus_per_run,
-                max_retries=0,
-                name=f"rewardlab-run-{run_id}",
-            ).remote(
-                run_id=run_id,
-                database_url=self.database_url,
-                runs_dir=str(self.runs_dir),
-                heartbeat_interval_s=self.heartbeat_interval_s,
-                niceness=self.niceness,
-                record_worker=True,
-            )
-        except Exception as error:
-            with Session(self._engine) as session, session.begin():
-                crud.transition_run(
-                    session=session,
-                    run_id=run_id,
-                    to="failed",
-                    from_statuses=("running",),
-                    error=f"could not submit a Ray task: {describe_exception(error)}",
-                )
-            return
-        with self._lock:
-            self._tasks[run_id] = _Task(run_id=run_id, ref=ref)
-        # Wake the scheduler the moment the task ends rather than at its next tick.
-        ref.future().add_done_callback(lambda _future: self._wake_event.set())
-        logger.info("run %d: submitted as a Ray task", run_id)
+    def _wait(self) -> None:
+        self._wake_event.wait(self.tick_s)
+        self._wake_event.clear()
+
+    def _wake(self) -> None:
+        self._wake_event.set()
+
+    def _after_shutdown(self) -> None:
+        if self._owns_ray:
+            self._ray.shutdown()
 
 
 def _is_loopback_address(address: str) -> bool:

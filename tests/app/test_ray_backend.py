@@ -40,29 +40,18 @@ from app.worker.ray_runner import (
     import_ray,
 )
 from app.worker.recovery import end_orphaned_runs, pid_alive, this_host
-from tests.service_fixtures import TINY_CONFIG, FakeRunner, service_settings, wait_until
+from tests.service_fixtures import (
+    TINY_CONFIG,
+    FakeRunner,
+    run_body,
+    service_settings,
+    submit,
+    wait_until,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 LONG = 1_000_000
 """Steps of a run that trains until the test stops it."""
-
-
-def run_body(**overrides):
-    body = {
-        "env": "CartPole-v1",
-        "method": "naive",
-        "total_steps": 256,
-        "seed": 1,
-        "config": dict(TINY_CONFIG),
-    }
-    body.update(overrides)
-    return body
-
-
-def submit(client, **overrides):
-    response = client.post("/api/runs", json=run_body(**overrides))
-    assert response.status_code == 201, response.json()
-    return response.json()["id"]
 
 
 def get_run(client, run_id):

@@ -18,29 +18,9 @@ from app.db.models import MetricPoint
 from app.main import create_app
 from app.run_config import build_train_config
 from app.worker.recovery import pid_alive
-from tests.service_fixtures import fresh_store_url
+from tests.service_fixtures import fresh_store_url, run_body, submit
 
 pytestmark = pytest.mark.all_stores
-
-TINY = {"num_steps": 64, "num_minibatches": 2, "num_epochs": 2}
-
-
-def run_body(**overrides):
-    body = {
-        "env": "CartPole-v1",
-        "method": "naive",
-        "total_steps": 256,
-        "seed": 1,
-        "config": dict(TINY),
-    }
-    body.update(overrides)
-    return body
-
-
-def submit(client, **overrides):
-    response = client.post("/api/runs", json=run_body(**overrides))
-    assert response.status_code == 201, response.json()
-    return response.json()["id"]
 
 
 def in_process_metrics(body, tmp_path):
