@@ -8,7 +8,8 @@ Then "runs started per second against an empty cluster": a private Ray cluster o
 CPUs as there are runs (so nothing waits for a slot) receives a sweep of long runs with 16-step rollouts, and
 we time from the POST until every run has recorded its first iteration (its worker process is up, has
 imported torch, built its envs and trained once). The local backend with as many worker slots is measured
-the same way for reference. On 2 cores this is bound by the CPU the worker start-ups share.
+the same way for reference. On 2 cores this is bound by the CPU the worker start-ups share; the time until
+every run is merely launched (``running``: claimed and handed to a process or a Ray task) is printed too.
 
     python benchmarks/sweep_backends.py [--rounds 2] [--steps 20000] [--start-runs 8]
 
@@ -89,8 +90,9 @@ def time_sweep(backend: str, steps: int) -> float:
     return elapsed
 
 
-def time_starts(backend: str, runs: int) -> float:
-    """Seconds from the POST until every run recorded its first iteration (all start at once)."""
+def time_starts(backend: str, runs: int) -> tuple[float, float]:
+    """Seconds from the POST until every run was launched (``running``: claimed and handed to a process or
+    a Ray task), and until every run recorded its first iteration (all start at once)."""
     body = {
         "name": "starts",
         "env": "CartPole-v1",
@@ -104,15 +106,18 @@ def time_starts(backend: str, runs: int) -> float:
         with TestClient(create_app(settings)) as client:
             started = time.perf_counter()
             sweep = client.post("/api/sweeps", json=body).json()
+            launched = None
             while True:
                 listed = client.get("/api/runs", params={"sweep": sweep["id"]}).json()["data"]
+                if launched is None and all(r["status"] == "running" for r in listed):
+                    launched = time.perf_counter() - started
                 if all(r["iteration"] >= 1 for r in listed):
                     elapsed = time.perf_counter() - started
                     break
-                time.sleep(0.02)
+                time.sleep(0.01)
             client.post(f"/api/sweeps/{sweep['id']}/cancel")
             wait_all(client, sweep["id"], {"cancelled", "failed", "finished"}, 120)
-    return elapsed
+    return launched if launched is not None else elapsed, elapsed
 
 
 def main() -> None:
@@ -120,27 +125,30 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--steps", type=int, default=20_000, help="env steps per run")
     parser.add_argument("--start-runs", type=int, default=8, help="runs for the start-rate measure")
+    parser.add_argument("--starts-only", action="store_true", help="skip the sweep rounds")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
 
     times: dict[str, list[float]] = {"local": [], "ray": []}
-    for round_index in range(args.rounds):
+    for round_index in range(0 if args.starts_only else args.rounds):
         for backend in ("local", "ray"):
             elapsed = time_sweep(backend, args.steps)
             times[backend].append(elapsed)
             print(
                 f"round {round_index + 1} {backend:5s}: 8 runs x {args.steps} steps in {elapsed:.1f} s"
             )
-    local, ray = statistics.median(times["local"]), statistics.median(times["ray"])
-    print(
-        f"median wall time: local {local:.1f} s, ray {ray:.1f} s; ray / local = {ray / local:.3f}"
-    )
-
-    for backend in ("ray", "local"):
-        elapsed = time_starts(backend, args.start_runs)
+    if times["local"]:
+        local, ray = statistics.median(times["local"]), statistics.median(times["ray"])
         print(
-            f"{backend:5s}: {args.start_runs} runs started in {elapsed:.2f} s "
-            f"({args.start_runs / elapsed:.2f} runs/s, each to its first iteration)"
+            f"median wall time: local {local:.1f} s, ray {ray:.1f} s; ray / local = {ray / local:.3f}"
+        )
+
+    n = args.start_runs
+    for backend in ("ray", "local"):
+        launched, trained = time_starts(backend, n)
+        print(
+            f"{backend:5s}: {n} runs launched in {launched:.3f} s ({n / launched:.0f} runs/s); all "
+            f"at their first iteration in {trained:.2f} s ({n / trained:.2f} runs/s)"
         )
 
 
