@@ -2,6 +2,9 @@
 the API, and GET /api/runs latency under 50 concurrent clients while two runs train.
 
     python benchmarks/service_overhead.py [--part training|metrics|latency|all] [--rounds 3]
+        [--postgres postgresql+psycopg://postgres@127.0.0.1:5432]
+
+With ``--postgres`` every store is a new database on that server instead of a SQLite file.
 
 Targets (issue 6): storage slows training by at most 5%; 100k points read through the API in under 200 ms;
 p99 of GET /api/runs under 100 ms at 50 concurrent clients with two runs training. The load test is bounded
@@ -104,7 +107,7 @@ def bench_training(rounds: int) -> None:
         with tempfile.TemporaryDirectory() as folder:
             for i in range(rounds):
                 plain.append(_train_plain(config))
-                recorded.append(_train_recorded(config, f"sqlite:///{Path(folder) / f'r{i}.db'}"))
+                recorded.append(_train_recorded(config, _store_url(Path(folder), f"r{i}")))
         ratio = statistics.median(recorded) / statistics.median(plain)
         print(f"   {label}: {config.total_steps} steps")
         print(f"     core.train alone  {_fmt(plain)} s   with storage {_fmt(recorded)} s")
@@ -136,14 +139,18 @@ class Service:
     """``rewardlab serve`` in a subprocess, on a free loopback port (so the load generator has its own GIL)."""
 
     def __init__(
-        self, folder: Path, max_workers: int = 2, worker_niceness: int | None = None
+        self,
+        folder: Path,
+        database_url: str,
+        max_workers: int = 2,
+        worker_niceness: int | None = None,
     ) -> None:
-        self.database_url = f"sqlite:///{folder / 'bench.db'}"
+        self.database_url = database_url
         self.port = _free_port()
         self.url = f"http://{LOOPBACK}:{self.port}"
         env = {
             **os.environ,
-            "REWARDLAB_RUNS_DIR": str(folder / "runs"),
+            "REWARDLAB_ARTIFACT_ROOT": str(folder / "runs"),
             "REWARDLAB_DATABASE_URL": self.database_url,
         }
         env.pop("REWARDLAB_TOKEN", None)
@@ -229,9 +236,9 @@ def bench_metrics_read(rounds: int) -> None:
     print("2. reading 100k metric points through the API (GET /api/runs/{id}/metrics, loopback)")
     with tempfile.TemporaryDirectory() as folder_name:
         folder = Path(folder_name)
-        database_url = f"sqlite:///{folder / 'bench.db'}"
+        database_url = _store_url(folder, "bench")
         (run_id,) = _insert_finished_runs(database_url, 1, points_per_run=100_000)
-        service = Service(folder)
+        service = Service(folder, database_url)
         try:
             with httpx.Client(base_url=service.url, timeout=30) as client:
                 client.get(f"/api/runs/{run_id}/metrics")  # warm up (imports, caches)
@@ -309,8 +316,9 @@ def bench_latency(clients: int = 50, requests: int = 40, worker_niceness: int = 
     )
     with tempfile.TemporaryDirectory() as folder_name:
         folder = Path(folder_name)
-        _insert_finished_runs(f"sqlite:///{folder / 'bench.db'}", 30)
-        service = Service(folder, max_workers=2, worker_niceness=worker_niceness)
+        database_url = _store_url(folder, "bench")
+        _insert_finished_runs(database_url, 30)
+        service = Service(folder, database_url, max_workers=2, worker_niceness=worker_niceness)
         try:
             body = {
                 "env": "CartPole-v1",
@@ -363,6 +371,26 @@ def bench_latency(clients: int = 50, requests: int = 40, worker_niceness: int = 
             service.close()
 
 
+POSTGRES_SERVER: str | None = None
+"""``--postgres``: the server to make each store on, instead of SQLite files."""
+
+
+def _store_url(folder: Path, name: str) -> str:
+    """A new, empty run store: ``folder/<name>.db``, or a new database on the ``--postgres`` server."""
+    if POSTGRES_SERVER is None:
+        return f"sqlite:///{folder / f'{name}.db'}"
+    import uuid
+
+    from sqlalchemy import create_engine, text
+
+    database = f"bench_{name}_{uuid.uuid4().hex[:8]}"
+    admin = create_engine(f"{POSTGRES_SERVER.rstrip('/')}/postgres", isolation_level="AUTOCOMMIT")
+    with admin.connect() as connection:
+        connection.execute(text(f'CREATE DATABASE "{database}"'))
+    admin.dispose()
+    return f"{POSTGRES_SERVER.rstrip('/')}/{database}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -372,7 +400,14 @@ def main() -> None:
     parser.add_argument(
         "--worker-niceness", type=int, default=10, help="os.nice of the workers in the latency test"
     )
+    parser.add_argument(
+        "--postgres",
+        default=None,
+        help="a PostgreSQL server (postgresql+psycopg://user@host:port): each store a new database on it",
+    )
     args = parser.parse_args()
+    global POSTGRES_SERVER
+    POSTGRES_SERVER = args.postgres
     if args.part in ("training", "all"):
         bench_training(args.rounds)
     if args.part in ("metrics", "all"):
