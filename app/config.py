@@ -7,6 +7,7 @@ tests construct ``Settings(...)`` directly.
 from __future__ import annotations
 
 import ipaddress
+import os
 from pathlib import Path
 from typing import Any, Literal
 
@@ -80,9 +81,11 @@ class Settings(BaseSettings):
     @model_validator(mode="before")
     @classmethod
     def _accept_runs_dir(cls, data: Any) -> Any:
-        # ``runs_dir`` was this setting's name before there were cluster backends.
-        if isinstance(data, dict) and "runs_dir" in data and "artifact_root" not in data:
-            data = {**data, "artifact_root": data["runs_dir"]}
+        # REWARDLAB_RUNS_DIR was this setting's name before there were cluster backends.
+        if not isinstance(data, dict) or "artifact_root" in data:
+            return data
+        if os.environ.get("REWARDLAB_RUNS_DIR") and not os.environ.get("REWARDLAB_ARTIFACT_ROOT"):
+            return {**data, "artifact_root": os.environ["REWARDLAB_RUNS_DIR"]}
         return data
 
     @model_validator(mode="after")

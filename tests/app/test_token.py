@@ -116,3 +116,15 @@ def test_settings_come_from_environment_variables(monkeypatch, tmp_path):
     assert settings.database_url == f"sqlite:///{tmp_path / 'x.db'}"
     monkeypatch.setenv("REWARDLAB_DATABASE_URL", "postgresql+psycopg://u@h/db")
     assert Settings().database_url == "postgresql+psycopg://u@h/db"
+
+
+def test_the_artifact_root_comes_from_its_variable_or_its_former_name(monkeypatch, tmp_path):
+    monkeypatch.delenv("REWARDLAB_ARTIFACT_ROOT", raising=False)
+    monkeypatch.setenv("REWARDLAB_RUNS_DIR", str(tmp_path / "old-name"))
+    assert Settings().artifact_root == tmp_path / "old-name"
+    monkeypatch.setenv("REWARDLAB_ARTIFACT_ROOT", str(tmp_path / "shared"))
+    assert Settings().artifact_root == tmp_path / "shared"
+    assert Settings(artifact_root=tmp_path / "given").artifact_root == tmp_path / "given"
+    monkeypatch.setenv("REWARDLAB_DB", "postgresql+psycopg://u@h/db")  # --db takes a URL too
+    monkeypatch.delenv("REWARDLAB_DATABASE_URL", raising=False)
+    assert Settings().database_url == "postgresql+psycopg://u@h/db"
