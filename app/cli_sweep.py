@@ -31,6 +31,8 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
+from app.sweeps import label_text
+
 FINISHED_STATUSES = ("finished", "failed", "cancelled", "interrupted")
 
 
@@ -162,7 +164,7 @@ def _dry_run(body: dict[str, Any]) -> int:
     axes = [axis.name for axis in plan.axes]
     print(f"{len(plan.runs)} runs over {' x '.join(axes)}:")
     for number, run in enumerate(plan.runs, start=1):
-        point = ", ".join(f"{k}={_label(v)}" for k, v in run.point.items())
+        point = ", ".join(f"{k}={label_text(v)}" for k, v in run.point.items())
         print(f"  {number:3d}. {run.env} {run.method} seed {run.seed}: {point}")
     return 0
 
@@ -189,7 +191,7 @@ def summarise(runs: list[dict[str, Any]], axes: list[str]) -> str:
     groups: dict[str, list[dict[str, Any]]] = {}
     for run in runs:
         point = run.get("sweep_point") or {}
-        label = ", ".join(f"{k}={_label(point.get(k))}" for k in keys) or "all runs"
+        label = ", ".join(f"{k}={label_text(point.get(k))}" for k in keys) or "all runs"
         groups.setdefault(label, []).append(run)
     lines = ["final return (mean of the last 20 episodes), mean ± s.e. over seeds:"]
     for label, members in groups.items():
@@ -212,12 +214,6 @@ def _mean_se(values: list[float]) -> str:
         return f"{mean:.1f}"
     variance = sum((v - mean) ** 2 for v in values) / (len(values) - 1)
     return f"{mean:.1f} ± {math.sqrt(variance / len(values)):.1f}"
-
-
-def _label(value: Any) -> str:
-    if value is None:
-        return "n/a"
-    return value if isinstance(value, str) else json.dumps(value)
 
 
 def _id_ranges(ids: list[int]) -> str:

@@ -7,11 +7,10 @@ tests construct ``Settings(...)`` directly.
 from __future__ import annotations
 
 import ipaddress
-import os
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import AliasChoices, Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 MAX_TOTAL_STEPS = 10_000_000
@@ -40,7 +39,13 @@ class Settings(BaseSettings):
     when ``database_url`` is given."""
     database_url: str = ""
     """SQLAlchemy URL of the run store (``sqlite:///path`` or ``postgresql+psycopg://...``); empty = ``db``."""
-    artifact_root: Path = Path("runs")
+    artifact_root: Path = Field(
+        default=Path("runs"),
+        # REWARDLAB_RUNS_DIR was its name before there were cluster backends; the new name wins.
+        validation_alias=AliasChoices(
+            "artifact_root", "REWARDLAB_ARTIFACT_ROOT", "REWARDLAB_RUNS_DIR"
+        ),
+    )
     """Folder of the runs' files, never the database: each service run gets ``<run id>/`` here for its
     checkpoints and rollout recordings. On a cluster, a path that every node mounts at the same place."""
     max_workers: int = Field(default=2, ge=1, le=64)
@@ -78,16 +83,6 @@ class Settings(BaseSettings):
     """Port of the 3D viewer; viser takes the next free one when it is taken (0 picks any free one). The
     viewer always binds 127.0.0.1: it has no token check of its own."""
 
-    @model_validator(mode="before")
-    @classmethod
-    def _accept_runs_dir(cls, data: Any) -> Any:
-        # REWARDLAB_RUNS_DIR was this setting's name before there were cluster backends.
-        if not isinstance(data, dict) or "artifact_root" in data:
-            return data
-        if os.environ.get("REWARDLAB_RUNS_DIR") and not os.environ.get("REWARDLAB_ARTIFACT_ROOT"):
-            return {**data, "artifact_root": os.environ["REWARDLAB_RUNS_DIR"]}
-        return data
-
     @model_validator(mode="after")
     def _default_database_url(self) -> Settings:
         if not self.database_url:
@@ -95,11 +90,6 @@ class Settings(BaseSettings):
         if self.token is not None and not self.token.strip():
             self.token = None
         return self
-
-    @property
-    def runs_dir(self) -> Path:
-        """The artifact root (its former name)."""
-        return self.artifact_root
 
     def check_exposure(self) -> None:
         """Refuse to serve beyond loopback without a token.

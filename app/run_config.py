@@ -29,9 +29,10 @@ class RunValidationError(ValueError):
         self.errors = errors
 
 
-def _error(
+def error_item(
     loc: Sequence[str | int], msg: str, error_type: str = "value_error", **extra: Any
 ) -> ErrorItem:
+    """One 422 item at ``["body", *loc]``."""
     return {"loc": ["body", *loc], "msg": msg, "type": error_type, **extra}
 
 
@@ -39,7 +40,7 @@ def helper_reward_error_item(
     error: core.HelperRewardError, *, loc: Sequence[str | int], **extra: Any
 ) -> ErrorItem:
     """A HelperRewardError as a 422 item: ``position``/``end_position`` are 0-based character offsets."""
-    return _error(
+    return error_item(
         loc,
         error.message,
         "helper_reward",
@@ -93,7 +94,7 @@ def check_hyperparameters(
     unknown = sorted(set(config) - set(valid))
     if unknown:
         return {}, [
-            _error(
+            error_item(
                 ["config", name],
                 f"unknown hyperparameter {name!r} for method {method!r}; valid: {', '.join(valid)}",
                 "unknown_hyperparameter",
@@ -105,7 +106,7 @@ def check_hyperparameters(
         model = _hyperparameter_model(method).model_validate(dict(config))
     except ValidationError as error:
         return {}, [
-            _error(["config", *e["loc"]], e["msg"], e["type"])
+            error_item(["config", *e["loc"]], e["msg"], e["type"])
             for e in error.errors(include_url=False)
         ]
     return model.model_dump(mode="json", include=set(config)), []
@@ -134,11 +135,11 @@ def validate_run_request(
     errors: list[ErrorItem] = []
     description = describe_env_or_error(env)
     if isinstance(description, str):
-        errors.append(_error(["env"], description, "unknown_env"))
+        errors.append(error_item(["env"], description, "unknown_env"))
     method_known = method in core.METHODS
     if not method_known:
         errors.append(
-            _error(
+            error_item(
                 ["method"],
                 f"unknown method {method!r}; available: {', '.join(core.METHODS)}",
                 "unknown_method",
@@ -149,7 +150,7 @@ def validate_run_request(
     for index, (name, expression) in enumerate(helpers):
         if not HELPER_NAME_PATTERN.match(name):
             errors.append(
-                _error(
+                error_item(
                     ["helpers", index, "name"],
                     f"helper {index}: name {name!r} must start with a letter or _ and use only letters, "
                     "digits, _ . - (at most 64 characters)",
@@ -159,7 +160,7 @@ def validate_run_request(
             )
         elif name in seen:
             errors.append(
-                _error(
+                error_item(
                     ["helpers", index, "name"],
                     f"helper {index}: name {name!r} is already used by helper {seen[name]}",
                     "duplicate_helper",
@@ -199,7 +200,7 @@ def validate_run_request(
                 run_dir=None,
             )
         except (ValueError, TypeError) as error:
-            errors.append(_error(["config"], str(error)))
+            errors.append(error_item(["config"], str(error)))
     if errors:
         raise RunValidationError(errors)
     return normalized

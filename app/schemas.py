@@ -378,6 +378,7 @@ SWEEP_NAME_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]{0,47}$")
 MAX_SWEEP_RUNS = 256
 """Most runs one sweep may expand to."""
 MAX_AXIS_VALUES = 64
+MAX_SWEEP_AXES = 10
 SweepStatus = Literal["queued", "running", "finished", "cancelled", "ended"]
 
 AxisValues = list[Any] | dict[str, list[HelperIn]]
@@ -402,9 +403,10 @@ class SweepCreate(BaseModel):
     seed: int = Field(default=1, ge=0, le=MAX_SEED)
     delay: int = Field(default=0, ge=0, le=MAX_DELAY)
     config: dict[str, Any] = Field(default_factory=dict)
-    tags: list[str] = Field(default_factory=list, max_length=MAX_TAGS - 12)
+    # Each run adds ``sweep:<id>`` and one ``<axis>=<value>`` per axis to these.
+    tags: list[str] = Field(default_factory=list, max_length=MAX_TAGS - 1 - MAX_SWEEP_AXES)
     notes: str = Field(default="", max_length=MAX_NOTES_LENGTH)
-    grid: dict[str, AxisValues] = Field(min_length=1, max_length=10)
+    grid: dict[str, AxisValues] = Field(min_length=1, max_length=MAX_SWEEP_AXES)
 
     @field_validator("name")
     @classmethod

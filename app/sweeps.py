@@ -15,11 +15,17 @@ from __future__ import annotations
 import itertools
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import core
-from app.run_config import ErrorItem, RunValidationError, validate_run_request
+from app.run_config import (
+    ErrorItem,
+    RunValidationError,
+    error_item,
+    valid_hyperparameter_names,
+    validate_run_request,
+)
 from app.schemas import MAX_AXIS_VALUES, MAX_SWEEP_RUNS, MAX_TAG_LENGTH, HelperIn, SweepCreate
 
 RUN_FIELD_AXES = ("seed", "method", "env", "delay", "total_steps")
@@ -50,17 +56,12 @@ class PlannedRun:
     """Normalised hyperparameters, as ``validate_run_request`` returns them."""
     point: dict[str, Any]
     """Axis -> value label (None where the axis does not apply to the run's method)."""
-    tags: list[str] = field(default_factory=list)
 
 
 @dataclass
 class SweepPlan:
     axes: list[Axis]
     runs: list[PlannedRun]
-
-
-def _error(loc: Sequence[str | int], msg: str, error_type: str = "value_error") -> ErrorItem:
-    return {"loc": ["body", *loc], "msg": msg, "type": error_type}
 
 
 def _helper_set_label(helpers: Sequence[Mapping[str, str]]) -> str:
@@ -89,13 +90,13 @@ def parse_axes(spec: SweepCreate) -> list[Axis]:
                     ]
                 except (TypeError, ValueError) as error:
                     errors.append(
-                        _error(loc, f"helpers: a list of helper lists, or named sets ({error})")
+                        error_item(loc, f"helpers: a list of helper lists, or named sets ({error})")
                     )
                     continue
                 labels = [_helper_set_label(v) for v in values]
         elif isinstance(raw, dict):
             errors.append(
-                _error(loc, f"axis {name!r}: a list of values (only helpers takes names)")
+                error_item(loc, f"axis {name!r}: a list of values (only helpers takes names)")
             )
             continue
         else:
@@ -104,22 +105,24 @@ def parse_axes(spec: SweepCreate) -> list[Axis]:
             if name in _INTEGER_AXES and not all(
                 isinstance(v, int) and not isinstance(v, bool) for v in values
             ):
-                errors.append(_error(loc, f"axis {name!r}: every value must be an integer"))
+                errors.append(error_item(loc, f"axis {name!r}: every value must be an integer"))
                 continue
             if name in ("method", "env") and not all(isinstance(v, str) for v in values):
-                errors.append(_error(loc, f"axis {name!r}: every value must be a string"))
+                errors.append(error_item(loc, f"axis {name!r}: every value must be a string"))
                 continue
         if not values:
-            errors.append(_error(loc, f"axis {name!r} has no values"))
+            errors.append(error_item(loc, f"axis {name!r} has no values"))
             continue
         if len(values) > MAX_AXIS_VALUES:
             errors.append(
-                _error(loc, f"axis {name!r} has {len(values)} values; at most {MAX_AXIS_VALUES}")
+                error_item(
+                    loc, f"axis {name!r} has {len(values)} values; at most {MAX_AXIS_VALUES}"
+                )
             )
             continue
         keys = [json.dumps(label, sort_keys=True) for label in labels]
         if len(set(keys)) != len(keys):
-            errors.append(_error(loc, f"axis {name!r} repeats a value"))
+            errors.append(error_item(loc, f"axis {name!r} repeats a value"))
             continue
         axes.append(Axis(name=name, labels=labels, values=values))
     if errors:
@@ -129,15 +132,13 @@ def parse_axes(spec: SweepCreate) -> list[Axis]:
         size *= len(axis.values)
     if size > MAX_SWEEP_RUNS:
         raise RunValidationError(
-            [_error(["grid"], f"the grid has {size} points; a sweep has at most {MAX_SWEEP_RUNS}")]
+            [
+                error_item(
+                    ["grid"], f"the grid has {size} points; a sweep has at most {MAX_SWEEP_RUNS}"
+                )
+            ]
         )
     return axes
-
-
-def _hyperparameter_names(method: str) -> set[str] | None:
-    if method not in core.METHODS:
-        return None  # validation reports the unknown method
-    return {h.name for h in core.get_method(method).hyperparameters()}
 
 
 def _relocate(item: ErrorItem, *, grid_config: set[str], helpers_label: str | None) -> ErrorItem:
@@ -182,8 +183,8 @@ def _make_point(spec: SweepCreate, axes: Sequence[Axis], combination: Sequence[i
             helpers_label = str(axis.labels[index])
         else:
             config[axis.name] = axis.values[index]
-    known = _hyperparameter_names(fields["method"])
-    if known is not None:
+    if fields["method"] in core.METHODS:  # an unknown method is reported by the per-run validation
+        known = valid_hyperparameter_names(fields["method"])
         for name in list(config):
             if name not in known:  # another method of the sweep has it (checked by _check_names)
                 del config[name]
@@ -204,13 +205,13 @@ def _check_names(spec: SweepCreate, axes: Sequence[Axis]) -> None:
     ]
     if not methods:
         return  # unknown methods are reported by the per-run validation
-    valid = sorted(set().union(*(_hyperparameter_names(m) or set() for m in methods)))
+    valid = sorted(set().union(*(valid_hyperparameter_names(m) for m in methods)))
     names = [(["config", n], n) for n in spec.config] + [
         (["grid", a.name], a.name) for a in axes if a.name not in (*RUN_FIELD_AXES, "helpers")
     ]
     errors = [
         {
-            **_error(
+            **error_item(
                 loc,
                 f"unknown hyperparameter {name!r} for method{'s' if len(methods) > 1 else ''} "
                 f"{', '.join(methods)}; valid: {', '.join(valid)}",
@@ -247,9 +248,11 @@ def plan_sweep(spec: SweepCreate) -> SweepPlan:
     axes = parse_axes(spec)
     axis_names = {a.name for a in axes}
     if spec.env is None and "env" not in axis_names:
-        raise RunValidationError([_error(["env"], "give env, or an env axis in the grid")])
+        raise RunValidationError([error_item(["env"], "give env, or an env axis in the grid")])
     if spec.method is None and "method" not in axis_names:
-        raise RunValidationError([_error(["method"], "give method, or a method axis in the grid")])
+        raise RunValidationError(
+            [error_item(["method"], "give method, or a method axis in the grid")]
+        )
 
     _check_names(spec, axes)
     errors: dict[str, ErrorItem] = {}
@@ -278,15 +281,7 @@ def plan_sweep(spec: SweepCreate) -> SweepPlan:
                     errors.setdefault(json.dumps(placed, sort_keys=True, default=str), placed)
         normalized = validated[check_key]
         if normalized is not None:
-            runs.append(
-                PlannedRun(
-                    **{k: point.fields[k] for k in ("env", "method", "helpers", "total_steps")},
-                    seed=point.fields["seed"],
-                    delay=point.fields["delay"],
-                    config=normalized,
-                    point=point.point,
-                )
-            )
+            runs.append(PlannedRun(**point.fields, config=normalized, point=point.point))
     if errors:
         raise RunValidationError(list(errors.values()))
     return SweepPlan(axes=axes, runs=runs)
@@ -297,7 +292,7 @@ def run_tags(*, sweep_id: int, base_tags: Sequence[str], point: Mapping[str, Any
     tags = list(base_tags)
     for tag in (
         f"sweep:{sweep_id}",
-        *(f"{axis}={_label_text(label)}" for axis, label in point.items() if label is not None),
+        *(f"{axis}={label_text(label)}" for axis, label in point.items() if label is not None),
     ):
         tag = tag[:MAX_TAG_LENGTH]
         if tag not in tags:
@@ -305,7 +300,10 @@ def run_tags(*, sweep_id: int, base_tags: Sequence[str], point: Mapping[str, Any
     return tags
 
 
-def _label_text(label: Any) -> str:
+def label_text(label: Any) -> str:
+    """An axis value label as text: strings as they are, ``n/a`` for an axis that did not apply."""
+    if label is None:
+        return "n/a"
     return label if isinstance(label, str) else json.dumps(label)
 
 

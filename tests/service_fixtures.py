@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
+from sqlalchemy import update
+from sqlalchemy.orm import Session
 
 from app.config import Settings
+from app.db import crud
+from app.db.models import Run
+from app.worker.recovery import this_host
 from app.worker.runner import WorkerStatus
 
 TINY_CONFIG = {"num_steps": 64, "num_minibatches": 2, "num_epochs": 2}
@@ -53,6 +59,39 @@ def service_settings(tmp_path: Path, **overrides: Any) -> Settings:
     }
     values.update(overrides)
     return Settings(**values)
+
+
+def insert_running_run(
+    session: Session,
+    *,
+    source: str,
+    worker_pid: int | None,
+    runner_pid: int | None = None,
+    host: str | None = None,
+    heartbeat_age_s: float = 0.0,
+) -> int:
+    """A ``running`` run as a worker of ``host`` (this one by default) would have left it; its id."""
+    run = crud.create_run(
+        session=session,
+        env="CartPole-v1",
+        method="ppo",
+        helpers=[],
+        total_steps=1000,
+        seed=1,
+        delay=0,
+        config={},
+        tags=[],
+        notes="",
+        status="running",
+        source=source,
+        worker_pid=worker_pid,
+        worker_host=host or this_host(),
+    )
+    heartbeat = dt.datetime.now(dt.UTC) - dt.timedelta(seconds=heartbeat_age_s)
+    session.execute(
+        update(Run).where(Run.id == run.id).values(runner_pid=runner_pid, heartbeat_at=heartbeat)
+    )
+    return run.id
 
 
 def fresh_store_url(request: pytest.FixtureRequest, store: str, folder: Path) -> str:

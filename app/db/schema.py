@@ -61,15 +61,17 @@ def upgrade_schema(engine: Engine) -> str:
     Raises:
         SchemaError: the store is newer than this RewardLab, or has tables but is not a RewardLab store.
     """
-    head = head_revision()
     with engine.begin() as connection:
         config = alembic_config(connection)
+        scripts = ScriptDirectory.from_config(config)
+        head = scripts.get_current_head()
+        assert head is not None  # the package ships at least one revision
         revision = current_revision(connection)
         if revision is None and _is_pre_migration_store(connection):
             logger.info("stamping a run store from before migrations as revision 0001")
             command.stamp(config, PRE_MIGRATION_REVISION)
             revision = PRE_MIGRATION_REVISION
-        known = {script.revision for script in ScriptDirectory.from_config(config).walk_revisions()}
+        known = {script.revision for script in scripts.walk_revisions()}
         if revision is not None and revision not in known:
             raise SchemaError(
                 f"the run store is at schema revision {revision!r}, which this RewardLab does not know "

@@ -164,8 +164,9 @@ class SchedulingRunner(abc.ABC, Generic[JobT]):
     def _wake(self) -> None:
         """Make ``_wait`` return now."""
 
+    @abc.abstractmethod
     def _worker_status(self, job: JobT) -> WorkerStatus:
-        return WorkerStatus(job.run_id, "running")
+        """What ``status`` says of a job (its pid and host, and its exit code once it exited)."""
 
     def _after_shutdown(self) -> None:
         """Release what the backend holds, once every job was stopped."""

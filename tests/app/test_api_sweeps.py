@@ -6,7 +6,6 @@ import copy
 from typing import Any
 
 import pytest
-from sqlalchemy.orm import Session
 
 from app.db import crud
 from app.sweeps import sweep_status
@@ -218,10 +217,9 @@ def test_sweep_status_summarises_its_runs(counts, cancelled, expected):
     assert sweep_status(counts=counts, cancelled=cancelled) == expected
 
 
-def test_deleting_a_run_of_a_sweep_leaves_the_sweep(client, session_factory):
+def test_deleting_a_run_of_a_sweep_leaves_the_sweep(client):
     sweep = client.post("/api/sweeps", json=sweep_body(method="ppo", grid={"seed": [1, 2]})).json()
     assert client.delete(f"/api/runs/{sweep['run_ids'][0]}").status_code == 204
     after = client.get(f"/api/sweeps/{sweep['id']}").json()
     assert after["run_ids"] == sweep["run_ids"][1:]
-    with session_factory() as session:
-        assert isinstance(session, Session)
+    assert after["status_counts"] == {"queued": 1}

@@ -43,6 +43,7 @@ from app.worker.recovery import end_orphaned_runs, pid_alive, this_host
 from tests.service_fixtures import (
     TINY_CONFIG,
     FakeRunner,
+    insert_running_run,
     run_body,
     service_settings,
     submit,
@@ -411,26 +412,10 @@ def test_a_ray_run_on_another_node_is_ended_once_its_heartbeat_is_stale(tmp_path
     )
     dead_api_pid = int(gone.stdout)
     with Session(engine) as session, session.begin():
-        run = crud.create_run(
-            session=session,
-            env="CartPole-v1",
-            method="ppo",
-            helpers=[],
-            total_steps=1000,
-            seed=1,
-            delay=0,
-            config={},
-            tags=[],
-            notes="",
-            status="running",
-            source="api",
-            worker_pid=4242,
-            worker_host="ray-node-7",
+        run_id = insert_running_run(
+            session, source="api", worker_pid=4242, runner_pid=dead_api_pid, host="ray-node-7"
         )
-        session.execute(update(Run).where(Run.id == run.id).values(runner_pid=dead_api_pid))
-        run_id = run.id
     with Session(engine) as session, session.begin():
-        crud.record_heartbeat(session=session, run_id=run_id)
         assert end_orphaned_runs(session=session, stale_after_s=30.0) == []
     stale = dt.datetime.now(dt.UTC) - dt.timedelta(seconds=60)
     with Session(engine) as session, session.begin():

@@ -1,6 +1,5 @@
 """After the API process dies and restarts, no run stays running without a live worker."""
 
-import datetime as dt
 import os
 import signal
 import socket
@@ -9,14 +8,12 @@ import sys
 
 import httpx
 import pytest
-from sqlalchemy import update
 from sqlalchemy.orm import Session
 
-from app.db import crud
 from app.db.engine import make_engine
-from app.db.models import Run
 from app.db.schema import upgrade_schema
-from app.worker.recovery import pid_alive, this_host
+from app.worker.recovery import pid_alive
+from tests.service_fixtures import insert_running_run
 
 pytestmark = pytest.mark.all_stores
 
@@ -29,32 +26,6 @@ def dead_pid():
     pid = int(result.stdout)
     assert not pid_alive(pid)
     return pid
-
-
-def insert_running_run(
-    session, *, source, worker_pid, runner_pid=None, host=None, heartbeat_age_s=0.0
-):
-    run = crud.create_run(
-        session=session,
-        env="CartPole-v1",
-        method="ppo",
-        helpers=[],
-        total_steps=1000,
-        seed=1,
-        delay=0,
-        config={},
-        tags=[],
-        notes="",
-        status="running",
-        source=source,
-        worker_pid=worker_pid,
-        worker_host=host or this_host(),
-    )
-    heartbeat = dt.datetime.now(dt.UTC) - dt.timedelta(seconds=heartbeat_age_s)
-    session.execute(
-        update(Run).where(Run.id == run.id).values(runner_pid=runner_pid, heartbeat_at=heartbeat)
-    )
-    return run.id
 
 
 def test_start_up_ends_runs_left_running_without_a_live_worker(settings, make_client, fake_runner):
