@@ -12,7 +12,9 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
 from app.config import Settings
+from app.db import crud
 from app.db.engine import read_only
+from app.db.models import Run
 from app.worker.runner import Runner
 
 # The trivial dependencies are ``async``: FastAPI runs a sync dependency in the thread pool, and a hop there
@@ -82,3 +84,14 @@ async def require_token(
             detail="Missing or invalid token" if offered is not None else "Not authenticated",
             headers={"WWW-Authenticate": "Bearer"},
         )
+
+
+RUN_NOT_FOUND = "Run not found"
+
+
+def run_or_404(session: Session, run_id: int) -> Run:
+    """The run, or the 404 every route answers for a run that does not exist."""
+    run = crud.read_run(session=session, run_id=run_id)
+    if run is None:
+        raise HTTPException(status_code=status.HTTP_404_NOT_FOUND, detail=RUN_NOT_FOUND)
+    return run

@@ -18,13 +18,13 @@ import asyncio
 from collections.abc import AsyncIterator
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, status
+from fastapi import APIRouter, Depends, Header, Query, Request, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
-from app.api.deps import EngineDep, SettingsDep
+from app.api.deps import RUN_NOT_FOUND, EngineDep, SettingsDep, run_or_404
 from app.db import crud
 from app.db.engine import read_only
 
@@ -98,15 +98,14 @@ async def stream_all_events(
 
 def _existing_run_id(run_id: int, engine: EngineDep) -> int:
     with Session(read_only(engine)) as session, session.begin():
-        if crud.read_run(session=session, run_id=run_id) is None:
-            raise HTTPException(status_code=status.HTTP_404_NOT_FOUND, detail="Run not found")
+        run_or_404(session, run_id)
     return run_id
 
 
 @router.get(
     "/runs/{run_id}/events",
     response_class=EventSourceResponse,
-    responses={status.HTTP_404_NOT_FOUND: {"description": "Run not found"}},
+    responses={status.HTTP_404_NOT_FOUND: {"description": RUN_NOT_FOUND}},
 )
 async def stream_run_events(
     request: Request,

@@ -18,7 +18,7 @@ from fastapi import APIRouter, Depends, HTTPException, Request, status
 from fastapi.responses import FileResponse, RedirectResponse
 from sqlalchemy.orm import Session
 
-from app.api.deps import ReadSessionDep, SessionDep, SettingsDep
+from app.api.deps import ReadSessionDep, SessionDep, SettingsDep, run_or_404
 from app.db import crud
 from app.db.models import Rollout, Run
 from app.schemas import RolloutCreate, RolloutPublic, RolloutsPublic
@@ -73,15 +73,8 @@ def rollout_public(rollout: Rollout) -> RolloutPublic:
     )
 
 
-def _run_or_404(session: Session, run_id: int) -> Run:
-    run = crud.read_run(session=session, run_id=run_id)
-    if run is None:
-        raise HTTPException(status_code=status.HTTP_404_NOT_FOUND, detail="Run not found")
-    return run
-
-
 def _rollout_or_404(session: Session, run_id: int, rollout_id: int) -> Rollout:
-    _run_or_404(session, run_id)
+    run_or_404(session, run_id)
     rollout = crud.read_rollout(session=session, run_id=run_id, rollout_id=rollout_id)
     if rollout is None:
         raise HTTPException(status_code=status.HTTP_404_NOT_FOUND, detail=ROLLOUT_NOT_FOUND)
@@ -170,7 +163,7 @@ def create_rollout(
     run), then open ``viewer_url``.
     """
     with session.begin():
-        run = _run_or_404(session, run_id)
+        run = run_or_404(session, run_id)
         step, path = resolve_checkpoint(
             session, run, Path(settings.artifact_root), rollout_in.checkpoint
         )
@@ -194,7 +187,7 @@ def create_rollout(
 def read_rollouts(run_id: int, session: ReadSessionDep) -> RolloutsPublic:
     """The run's rollouts, newest first."""
     with session.begin():
-        _run_or_404(session, run_id)
+        run_or_404(session, run_id)
         rollouts = crud.read_rollouts(session=session, run_id=run_id)
         return RolloutsPublic(data=[rollout_public(r) for r in rollouts], count=len(rollouts))
 

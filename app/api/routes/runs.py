@@ -17,7 +17,15 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 from sqlalchemy.orm import Session
 
-from app.api.deps import EngineDep, ReadSessionDep, RunnerDep, SessionDep, SettingsDep
+from app.api.deps import (
+    RUN_NOT_FOUND,
+    EngineDep,
+    ReadSessionDep,
+    RunnerDep,
+    SessionDep,
+    SettingsDep,
+    run_or_404,
+)
 from app.db import crud
 from app.db.engine import read_only
 from app.db.models import Run
@@ -39,7 +47,6 @@ logger = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/runs", tags=["runs"])
 
-RUN_NOT_FOUND = "Run not found"
 _NOT_FOUND_RESPONSE: dict[int | str, dict[str, Any]] = {
     status.HTTP_404_NOT_FOUND: {"description": RUN_NOT_FOUND}
 }
@@ -73,13 +80,6 @@ def run_public(run: Run) -> RunPublic:
         sweep_id=run.sweep_id,
         sweep_point=run.sweep_point,
     )
-
-
-def _run_or_404(session: Session, run_id: int) -> Run:
-    run = crud.read_run(session=session, run_id=run_id)
-    if run is None:
-        raise HTTPException(status_code=status.HTTP_404_NOT_FOUND, detail=RUN_NOT_FOUND)
-    return run
 
 
 @router.post(
@@ -239,14 +239,14 @@ async def read_runs(
 @router.get("/{run_id}", responses=_NOT_FOUND_RESPONSE)
 def read_run(run_id: int, session: ReadSessionDep) -> RunPublic:
     with session.begin():
-        return run_public(_run_or_404(session, run_id))
+        return run_public(run_or_404(session, run_id))
 
 
 @router.patch("/{run_id}", responses=_NOT_FOUND_RESPONSE)
 def update_run(run_id: int, run_in: RunUpdate, session: SessionDep) -> RunPublic:
     """Change a run's tags and/or notes (any status)."""
     with session.begin():
-        run = _run_or_404(session, run_id)
+        run = run_or_404(session, run_id)
         crud.update_run_labels(session=session, run=run, tags=run_in.tags, notes=run_in.notes)
         return run_public(run)
 
@@ -263,7 +263,7 @@ def update_run(run_id: int, run_in: RunUpdate, session: SessionDep) -> RunPublic
 def cancel_run(run_id: int, session: SessionDep, runner: RunnerDep) -> RunPublic:
     """Cancel a run: a queued one at once; a running one stops within seconds (poll it or watch its events)."""
     with session.begin():
-        run = _run_or_404(session, run_id)
+        run = run_or_404(session, run_id)
         if run.status in ("finished", "failed", "interrupted"):
             raise HTTPException(
                 status_code=status.HTTP_409_CONFLICT,
@@ -282,7 +282,7 @@ def delete_run(
 ) -> Response:
     """Delete a run: its worker is stopped first, then its metrics, events and (service runs') files."""
     with session.begin():
-        run = _run_or_404(session, run_id)
+        run = run_or_404(session, run_id)
         if run.status in ("queued", "running"):
             # Re-read: the scheduler may have started the run since it was read above.
             run = crud.request_cancel(session=session, run_id=run_id) or run
@@ -335,7 +335,7 @@ def read_run_metrics(
     per finished episode (its true primary return), at the env steps when it ended.
     """
     with session.begin():
-        _run_or_404(session, run_id)
+        run_or_404(session, run_id)
         series = crud.read_metric_series(
             session=session, run_id=run_id, keys=_parse_keys(keys), after=after
         )
@@ -357,7 +357,7 @@ def read_run_metrics(
 def read_run_metrics_csv(run_id: int, session: ReadSessionDep) -> StreamingResponse:
     """Every stored point, one per line: ``key,step,value`` (the metric keys, then the episode series)."""
     with session.begin():
-        _run_or_404(session, run_id)
+        run_or_404(session, run_id)
         rows = list(crud.iter_metric_rows(session=session, run_id=run_id))
 
     def lines() -> Iterator[str]:
@@ -387,6 +387,6 @@ def read_run_helper_weights(run_id: int, session: ReadSessionDep) -> HelperWeigh
     From the ``shaping/helper_weight_*/<name>`` metrics; methods with fixed weights report none (empty lists).
     """
     with session.begin():
-        run = _run_or_404(session, run_id)
+        run = run_or_404(session, run_id)
         helpers = crud.read_helper_weights(session=session, run=run)
     return HelperWeightsPublic(helpers=[HelperWeightSeries(**h) for h in helpers])
