@@ -281,17 +281,50 @@ class MetricsPublic(BaseModel):
     """The largest step returned: pass it as ``after`` to get only newer points next time."""
 
 
+class HelperVerdictPublic(BaseModel):
+    """What the learner concluded about a helper so far: keep, fade or flip (``core.helper_verdict``)."""
+
+    model_config = ConfigDict(from_attributes=True)
+
+    verdict: Literal["keep", "fade", "flip"]
+    weight: float
+    """z̄: the mean z over the last quarter of the outer steps."""
+    interval: tuple[float, float]
+    """95% bootstrap interval of z̄ (over iterations and states)."""
+    confidence: float
+    """Fraction of bootstrap replicates of z̄ in the verdict's band."""
+    window_start_step: int
+    iterations: int
+
+
 class HelperWeightSeries(BaseModel):
     name: str
     steps: list[int]
     mean: list[float | None]
+    std: list[float | None]
     p10: list[float | None]
     p90: list[float | None]
     flipped_fraction: list[float | None]
+    verdict: HelperVerdictPublic | None
+    """None until two outer steps were logged, and for methods with fixed weights."""
+
+
+class VerdictBands(BaseModel):
+    """The verdict's rule: keep at z̄ ≥ keep_at_least, flip at z̄ ≤ flip_at_most, fade in between."""
+
+    keep_at_least: float
+    flip_at_most: float
+    window_fraction: float
+    """The verdict reads this last fraction of the outer steps."""
 
 
 class HelperWeightsPublic(BaseModel):
     helpers: list[HelperWeightSeries]
+    bands: VerdictBands
+    final: bool
+    """True once the run stopped: the verdicts no longer change."""
+    learns_helper_weights: bool
+    """Whether the run's method learns helper weights at all (ppo, naive, dpba and pbrs do not)."""
 
 
 # --- presets ----------------------------------------------------------------------------------------------

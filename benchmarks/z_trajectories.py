@@ -1,6 +1,6 @@
 """z_phi trajectories of the implicit method on CartPole for harmful, random and helpful helpers, per solver.
 
-    python benchmarks/z_trajectories.py [--steps 60000] [--seeds 2] [--solvers fisher,cg,identity] [--out docs/implicit]
+    python benchmarks/z_trajectories.py [--steps 60000] [--seeds 2] [--solvers fisher,cg,identity] [--out z-trajectories]
 
 Writes ``z_trajectories.csv`` (every outer step), ``z_<env>.png`` (mean z +- standard error over seeds per helper and
 solver) and ``summary.md`` (final z, fraction of seeds flipped, final return) under --out.
@@ -59,7 +59,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--solvers", default="fisher,cg,identity")
     parser.add_argument("--envs", default=",".join(ENVS))
-    parser.add_argument("--out", default="docs/implicit")
+    parser.add_argument("--out", default="z-trajectories")
     args = parser.parse_args()
     torch.set_num_threads(1)
     out = Path(args.out)

@@ -39,6 +39,10 @@ from core.rewards.presets import HELPER_PRESETS, HelperPreset
 from core.rewards.validation import sample_helper_inputs, validate_helper_reward
 from core.rl.checkpoint import Policy, load_policy
 from core.rollouts import PolicyRollout, rollout_policy
+from core.shaping.verdict import FLIP_AT_MOST as VERDICT_FLIP_AT_MOST
+from core.shaping.verdict import KEEP_AT_LEAST as VERDICT_KEEP_AT_LEAST
+from core.shaping.verdict import WINDOW_FRACTION as VERDICT_WINDOW_FRACTION
+from core.shaping.verdict import HelperVerdict, SeedAgreement, helper_verdict, seed_agreement
 from core.train import train
 
 __all__ = [
@@ -48,6 +52,9 @@ __all__ = [
     "METHODS",
     "METRIC_KEYS",
     "PER_HELPER_METRIC_KEYS",
+    "VERDICT_FLIP_AT_MOST",
+    "VERDICT_KEEP_AT_LEAST",
+    "VERDICT_WINDOW_FRACTION",
     "CheckpointSaved",
     "EnvDescription",
     "Episode",
@@ -59,6 +66,7 @@ __all__ = [
     "HelperReward",
     "HelperRewardError",
     "HelperSpec",
+    "HelperVerdict",
     "Hyperparameter",
     "MethodSpec",
     "Metrics",
@@ -68,12 +76,14 @@ __all__ = [
     "ReportFiles",
     "RunFinished",
     "RunProgress",
+    "SeedAgreement",
     "TrainConfig",
     "compile_helper_reward",
     "describe_env",
     "describe_hyperparameters",
     "get_method",
     "helper_metric_key",
+    "helper_verdict",
     "is_metric_key",
     "list_env_ids",
     "load_policy",
@@ -83,6 +93,7 @@ __all__ = [
     "rollout_policy",
     "run_reproduction",
     "sample_helper_inputs",
+    "seed_agreement",
     "train",
     "validate_helper_reward",
     "write_report",

@@ -27,6 +27,8 @@ class MethodSpec:
     make_transform: Callable[[TransformContext, Any], RewardTransform]
     uses_helpers: bool
     """Whether helper rewards r_h enter the training reward."""
+    learns_helper_weights: bool = False
+    """Whether it learns a weight z per helper (and so gives each helper a verdict)."""
 
     def hyperparameters(self) -> list[Hyperparameter]:
         """PPO's hyperparameters followed by the method's own."""
@@ -80,6 +82,7 @@ register_method(
         config_cls=ImplicitShapingConfig,
         make_transform=lambda context, config: ImplicitShaping(context, config),
         uses_helpers=True,
+        learns_helper_weights=True,
     )
 )
 
@@ -113,6 +116,7 @@ register_method(
         config_cls=BiparsConfig,
         make_transform=lambda context, config: BiparsShaping(context, config),
         uses_helpers=True,
+        learns_helper_weights=True,
     )
 )
 register_method(
@@ -125,6 +129,14 @@ register_method(
         uses_helpers=False,
     )
 )
+
+
+RETIRED_HYPERPARAMETERS: Mapping[str, str] = {
+    "primary_critic_learning_rate": "the primary critic now trains at PPO's learning rate and schedule",
+    "primary_critic_steps": "the primary critic now trains on PPO's schedule "
+    "(num_epochs passes of num_minibatches minibatches)",
+}
+"""Hyperparameters earlier versions had, with why they went: refused with that reason, dropped from checkpoints."""
 
 
 def get_method(method_id: str) -> MethodSpec:
@@ -154,6 +166,14 @@ def make_train_config(
     """
     spec = get_method(method)
     hyperparameters = dict(hyperparameters or {})
+    retired = sorted(set(hyperparameters) & set(RETIRED_HYPERPARAMETERS))
+    if retired:
+        raise ValueError(
+            "; ".join(
+                f"hyperparameter {name!r} was removed: {RETIRED_HYPERPARAMETERS[name]}"
+                for name in retired
+            )
+        )
     ppo_names = {f.name for f in dataclasses.fields(PPOConfig)}
     method_names = (
         {f.name for f in dataclasses.fields(spec.config_cls)} if spec.config_cls else set()

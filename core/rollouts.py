@@ -17,7 +17,7 @@ import torch
 
 from core.config import HelperSpec, TrainConfig
 from core.envs.registry import describe_env, make_env
-from core.methods import get_method, make_train_config
+from core.methods import RETIRED_HYPERPARAMETERS, get_method, make_train_config
 from core.rewards.expression import compile_helper_reward
 from core.rl.checkpoint import load_policy
 from core.rl.rollout import Rollout
@@ -86,7 +86,11 @@ def config_from_checkpoint(payload: dict[str, Any]) -> TrainConfig:
     data = payload["config"]
     hyperparameters = {k: tuple(v) if isinstance(v, list) else v for k, v in data["ppo"].items()}
     method_config = data.get("method_config") or {}
-    hyperparameters |= {k: tuple(v) if isinstance(v, list) else v for k, v in method_config.items()}
+    hyperparameters |= {
+        k: tuple(v) if isinstance(v, list) else v
+        for k, v in method_config.items()
+        if k not in RETIRED_HYPERPARAMETERS
+    }
     return make_train_config(
         env_id=data["env_id"],
         method=data["method"],

@@ -204,7 +204,10 @@ export function runMetricsCsvUrl(runId) {
   return browserUrl(`/api/runs/${runId}/metrics.csv`);
 }
 
-/** GET /api/runs/{id}/helper-weights -> {"helpers": [{name, steps, mean, p10, p90, flipped_fraction}]} */
+/**
+ * GET /api/runs/{id}/helper-weights -> {"helpers": [{name, steps, mean, std, p10, p90, flipped_fraction,
+ * verdict: {verdict, weight, interval, confidence, window_start_step, iterations} | null}], "bands", "final"}
+ */
 export function getHelperWeights(runId, options) {
   return request("GET", `/api/runs/${runId}/helper-weights`, options);
 }

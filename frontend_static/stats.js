@@ -319,3 +319,33 @@ export function histogram(values, bins = 20) {
   for (const v of finite) counts[Math.min(bins - 1, Math.floor((v - min) / width))]++;
   return { edges, counts, min, max, count: finite.length };
 }
+
+/**
+ * The band of a helper weight z̄ (core.shaping.verdict.verdict_of): "keep" at z̄ ≥ bands.keep_at_least,
+ * "flip" at z̄ ≤ bands.flip_at_most, "fade" in between. `bands` is the API's (GET /api/runs/{id}/helper-weights).
+ */
+export function verdictOf(weight, bands) {
+  if (weight >= bands.keep_at_least) return "keep";
+  if (weight <= bands.flip_at_most) return "flip";
+  return "fade";
+}
+
+/**
+ * How many seeds agree on a helper (core.shaping.verdict.seed_agreement): the consensus is the band of the
+ * mean z̄ over the seeds, the agreement the number of seeds whose own verdict is that band.
+ *
+ * @param {{verdict: string, weight: number}[]} verdicts one per seed (runs without a verdict left out)
+ * @returns {{verdict: string, weight: number, standardError: number, agreeing: number, seeds: number} | null}
+ */
+export function seedAgreement(verdicts, bands) {
+  if (!verdicts.length) return null;
+  const { mean, se } = meanAndStandardError(verdicts.map((v) => v.weight));
+  const verdict = verdictOf(mean, bands);
+  return {
+    verdict,
+    weight: mean,
+    standardError: verdicts.length > 1 ? se : 0,
+    agreeing: verdicts.filter((v) => v.verdict === verdict).length,
+    seeds: verdicts.length,
+  };
+}

@@ -55,6 +55,7 @@ EPISODE_SERIES = (EPISODE_RETURN_SERIES, EPISODE_LENGTH_SERIES)
 
 HELPER_WEIGHT_KEYS = {
     "mean": "shaping/helper_weight_mean",
+    "std": "shaping/helper_weight_std",
     "p10": "shaping/helper_weight_p10",
     "p90": "shaping/helper_weight_p90",
     "flipped_fraction": "shaping/helper_weight_flipped_fraction",
@@ -704,7 +705,8 @@ def iter_metric_rows(*, session: Session, run_id: int) -> Iterator[tuple[str, in
 
 
 def read_helper_weights(*, session: Session, run: Run) -> list[dict[str, Any]]:
-    """Per helper of the run: steps and the weight statistics at each (None where one was not reported)."""
+    """Per helper of the run: steps, the weight statistics at each (None where one was not reported) and the
+    verdict so far (``core.helper_verdict``; None until two outer steps were logged)."""
     names = [h["name"] for h in run.helpers]
     keys = [f"{key}/{name}" for name in names for key in HELPER_WEIGHT_KEYS.values()]
     series = read_metric_series(session=session, run_id=run.id, keys=keys)
@@ -715,14 +717,38 @@ def read_helper_weights(*, session: Session, run: Run) -> list[dict[str, Any]]:
             for stat, key in HELPER_WEIGHT_KEYS.items()
         }
         steps = sorted(set().union(*by_stat.values()))
+        stats = {stat: [points.get(step) for step in steps] for stat, points in by_stat.items()}
         result.append(
-            {
-                "name": name,
-                "steps": steps,
-                **{stat: [points.get(step) for step in steps] for stat, points in by_stat.items()},
-            }
+            {"name": name, "steps": steps, **stats, "verdict": _verdict(steps, stats, run)}
         )
     return result
+
+
+def _verdict(
+    steps: Sequence[int], stats: Mapping[str, Sequence[float | None]], run: Run
+) -> core.HelperVerdict | None:
+    """The verdict on the iterations that logged a mean z (a std where it was logged, as old runs lack it)."""
+    rows = [
+        (step, mean, std)
+        for step, mean, std in zip(steps, stats["mean"], stats["std"], strict=True)
+        if mean is not None
+    ]
+    if not rows:
+        return None
+    stds = [std for _, _, std in rows]
+    config = run.config or {}
+    defaults = core.PPOConfig()
+    batch_size = int(config.get("num_envs", defaults.num_envs)) * int(
+        config.get("num_steps", defaults.num_steps)
+    )
+    return core.helper_verdict(
+        [float(step) for step, _, _ in rows],
+        [float(mean) for _, mean, _ in rows],
+        None
+        if any(std is None for std in stds)
+        else [float(std) for std in stds if std is not None],
+        batch_size=batch_size,
+    )
 
 
 def train_config_fields(run: Run) -> dict[str, Any]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Literal
 
 from core.rl.transform import TransformContext
 from core.shaping.learner import ImplicitShaping, ImplicitShapingConfig
@@ -25,20 +26,30 @@ class BiparsConfig:
     Every field is ImplicitShapingConfig's field of the same name, with the same default and meaning.
     """
 
+    outer_surrogate: Literal["ppo", "raw"] = _IMPLICIT_DEFAULTS.outer_surrogate
+    """The inner objective differentiated: ppo (PPO's clipped surrogate on its scaled, per-minibatch standardised advantages, as the update really was) or raw (unclipped, unstandardised: the biased ablation)."""
+    outer_gradient_batch: Literal["next", "same"] = _IMPLICIT_DEFAULTS.outer_gradient_batch
+    """Where g_p is measured: next (the following rollout, collected by the updated policy: unbiased) or same (the batch PPO just fitted, importance-weighted: biased)."""
     outer_learning_rate: float = _IMPLICIT_DEFAULTS.outer_learning_rate
-    """Adam step size of the reward parameters phi."""
+    """Adam step size of the reward networks (the state-dependent part of z_phi)."""
+    helper_weight_learning_rate: float = _IMPLICIT_DEFAULTS.helper_weight_learning_rate
+    """Adam step size of each helper's weight z-bar (the number the verdict reads)."""
+    state_dependent_weights: bool = _IMPLICIT_DEFAULTS.state_dependent_weights
+    """Let z_phi vary over states and actions around z-bar (z = z-bar + delta(s, a) - mean delta); off: one weight per helper, which keeps a helper that only rescales r_p exactly at its weight (docs/method.md)."""
+    state_dependence_penalty: float = _IMPLICIT_DEFAULTS.state_dependence_penalty
+    """lambda_delta: penalty lambda_delta mean (delta - mean delta)^2 on how far z strays from z-bar across states."""
+    outer_max_grad_norm: float = _IMPLICIT_DEFAULTS.outer_max_grad_norm
+    """Clip of the meta-gradient's global norm before the Adam step (0 disables)."""
+    outer_steps: int = _IMPLICIT_DEFAULTS.outer_steps
+    """Outer (phi) steps per outer update, each recomputing the mixed term at the new phi."""
     outer_every: int = _IMPLICIT_DEFAULTS.outer_every
-    """Run the outer step every this many PPO iterations."""
+    """Run the outer update every this many PPO iterations."""
     identity_alpha: float = _IMPLICIT_DEFAULTS.identity_alpha
     """Scale alpha of the identity solver u = alpha g_p."""
     max_importance_weight: float = _IMPLICIT_DEFAULTS.max_importance_weight
-    """Truncation of pi_theta/pi_old when the batch is reused after the PPO update (Remark 1)."""
+    """Truncation of pi_theta/pi_old where a batch is reused off-policy (outer_gradient_batch=same, outer_surrogate=raw)."""
     reward_hidden_sizes: tuple[int, ...] = _IMPLICIT_DEFAULTS.reward_hidden_sizes
     """Hidden widths of the z_phi and f_phi networks."""
-    primary_critic_learning_rate: float = _IMPLICIT_DEFAULTS.primary_critic_learning_rate
-    """Adam step size of the primary-return critic V_p (task gamma, never gamma_phi)."""
-    primary_critic_steps: int = _IMPLICIT_DEFAULTS.primary_critic_steps
-    """Full-batch Adam steps on V_p per outer step."""
 
     def implicit_config(self) -> ImplicitShapingConfig:
         """The paper's learner with the one-step outer estimator: the only difference from ``implicit``."""

@@ -9,8 +9,9 @@ LIRPG_In), with f_η(s, a) = tanh(MLP_η([s, a])) ∈ (−1, 1). After PPO's upd
 
 where L_mix is PPO's clipped surrogate on A_mix = GAE(scaled, clipped r_mix; PPO's critic, task γ) computed in
 the graph and standardised over the batch (as the reference implementation does, and as PPO's own update does),
-and Â_ex = GAE(r_p; V_ex, task γ), standardised and detached, with its own extrinsic critic V_ex (the same
-primary critic ``ImplicitShaping`` keeps). The policy is π_θ'(a|s) by ``torch.func.functional_call``.
+and Â_ex = GAE(r_p; V_ex, task γ), standardised and detached, with its own extrinsic critic V_ex (the primary
+value head ``ImplicitShaping`` uses too, trained by PPO's minibatch steps). The policy is π_θ'(a|s) by
+``torch.func.functional_call``.
 
 Differences from the reference implementation (Hwhitetooth/lirpg, TensorFlow PPO2), stated: it takes the
 look-ahead inside every PPO minibatch with the Adam-preconditioned step; here it is one full-batch plain gradient
@@ -31,7 +32,7 @@ from core.rl.ppo import clipped_surrogate_loss
 from core.rl.returns import gae_advantages
 from core.rl.transform import RewardTransform, ShapingBatch, TransformContext
 from core.shaping.estimators import standardised_advantages
-from core.shaping.primary_critic import PrimaryCritic
+from core.shaping.primary_critic import PrimaryCritic, PrimaryTargets
 
 LirpgVariant = Literal["mixed", "intrinsic_only"]
 
@@ -52,10 +53,6 @@ class LirpgConfig:
     """Surrogate clipping epsilon of L_mix and L_ex (PPO's clip_coef, which the transform does not see)."""
     intrinsic_hidden_sizes: tuple[int, ...] = (64, 64)
     """Hidden widths of the tanh MLP of the intrinsic reward f_eta(s, a)."""
-    primary_critic_learning_rate: float = 1e-3
-    """Adam step size of the primary-return critic V_p (task gamma, never gamma_phi)."""
-    primary_critic_steps: int = 20
-    """Full-batch Adam steps on V_p per outer step."""
 
     def __post_init__(self) -> None:
         if self.lirpg_variant not in ("mixed", "intrinsic_only"):
@@ -67,8 +64,6 @@ class LirpgConfig:
             "intrinsic_learning_rate",
             "lookahead_learning_rate",
             "lookahead_clip_coef",
-            "primary_critic_learning_rate",
-            "primary_critic_steps",
         ):
             if getattr(self, name) <= 0:
                 raise ValueError(f"LirpgConfig.{name} must be > 0, got {getattr(self, name)}")
@@ -196,6 +191,8 @@ def lookahead_extrinsic_loss(
 class LirpgShaping(RewardTransform):
     """PPO on r_p + λ f_η (or λ f_η); η learned through a differentiable look-ahead step after every update."""
 
+    primary_value_head = True
+
     def __init__(self, context: TransformContext, config: LirpgConfig) -> None:
         super().__init__(context)
         self.config = config
@@ -213,11 +210,8 @@ class LirpgShaping(RewardTransform):
         self.intrinsic_optimizer = torch.optim.Adam(
             self.intrinsic_net.parameters(), lr=config.intrinsic_learning_rate
         )
-        self.primary_critic = PrimaryCritic(
-            context,
-            learning_rate=config.primary_critic_learning_rate,
-            fit_steps=config.primary_critic_steps,
-        )
+        self.primary_critic = PrimaryCritic(context)
+        self.targets: PrimaryTargets | None = None
 
     def intrinsic_rewards(self, batch: ShapingBatch) -> torch.Tensor:
         """f_η(s, a) = tanh(MLP_η([s, a])), ``[T, N]``, with a graph to η."""
@@ -233,12 +227,19 @@ class LirpgShaping(RewardTransform):
             intrinsic_coef=self.config.intrinsic_coef,
         )
 
+    def primary_returns(self, batch: ShapingBatch) -> torch.Tensor | None:
+        """The extrinsic λ-returns of the batch: the targets of V_ex, PPO's second value head."""
+        if self.targets is None:
+            self.targets = self.primary_critic.targets(batch)
+        return self.targets.returns
+
     def after_policy_update(
         self, *, batch: ShapingBatch, agent: ActorCritic, reward_scale: float
     ) -> dict[str, float]:
         context = self.context
-        # 1. Extrinsic advantages from V_ex and the task γ (r_p scaled by its own return std, as V_p is fit).
-        extrinsic, returns = self.primary_critic.advantages(batch)
+        # 1. Extrinsic advantages from V_ex and the task γ (r_p scaled by its own return std, as V_ex is fit).
+        targets = self.targets if self.targets is not None else self.primary_critic.targets(batch)
+        self.targets = None
         # 2. The meta-gradient through one look-ahead step, and one Adam step on η.
         intrinsic = self.intrinsic_rewards(batch)
         training_rewards = mixed_rewards(
@@ -251,7 +252,7 @@ class LirpgShaping(RewardTransform):
             agent=agent,
             batch=batch,
             training_rewards=training_rewards,
-            extrinsic_advantages=standardised_advantages(extrinsic),
+            extrinsic_advantages=standardised_advantages(targets.advantages),
             reward_scale=reward_scale,
             reward_clip=context.reward_clip,
             gamma=context.gamma,
@@ -266,10 +267,9 @@ class LirpgShaping(RewardTransform):
         for param, grad in zip(eta, gradients, strict=True):
             param.grad = grad
         self.intrinsic_optimizer.step()
-        # 3. Fit V_ex to the extrinsic λ-returns.
-        self.primary_critic.fit(batch.obs.flatten(0, 1), returns.flatten())
+        critic_stats = targets.explained_variance()
         grad_norm = torch.linalg.vector_norm(torch.cat([g.reshape(-1) for g in gradients]))
-        return {
+        return critic_stats | {
             "shaping/intrinsic_reward_mean": float(intrinsic.detach().mean()),
             "shaping/intrinsic_reward_std": float(intrinsic.detach().std()),
             "shaping/lookahead_extrinsic_loss": float(loss.detach()),
@@ -280,10 +280,8 @@ class LirpgShaping(RewardTransform):
     def state_dict(self) -> dict[str, Any]:
         return {
             "intrinsic_net": self.intrinsic_net.state_dict(),
-            "primary_critic": self.primary_critic.state_dict(),
             "variant": self.config.lirpg_variant,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.intrinsic_net.load_state_dict(state["intrinsic_net"])
-        self.primary_critic.load_state_dict(state["primary_critic"])

@@ -6,7 +6,7 @@ minutes each), ``mujoco-*`` 200k steps x 3 seeds x 3 tasks x 5-6 methods (about 
 MuJoCo curves run to 1M steps: pass ``steps=1_000_000`` (``--steps``) on a bigger machine.
 
 PPO. CartPole uses CleanRL's ``ppo.py`` settings (4 envs x 128 steps, 4 epochs of 4 minibatches, lr 2.5e-4,
-entropy 0.01), under which the learned-reward methods take an outer step every 512 steps (method.md's CartPole
+entropy 0.01), under which the learned-reward methods take an outer step every 512 steps (the CartPole
 calibration); MuJoCo uses ``PPOConfig``'s defaults, CleanRL's ``ppo_continuous_action.py``. Every method of an
 experiment shares the same PPO settings, seeds and budgets.
 """

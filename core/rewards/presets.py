@@ -1,4 +1,4 @@
-"""The paper's helper rewards as named expressions, with where each comes from (method.md Sec. 5 and 6).
+"""The paper's helper rewards as named expressions, with where each comes from (docs/method.md §8-9).
 
 Each preset is plain text in the expression language (:mod:`core.rewards.expression`), so the UI can show it,
 a designer can edit it, and it is compiled and validated exactly like a typed helper.
@@ -42,7 +42,7 @@ TORQUE_WEIGHTS: Mapping[str, float] = MappingProxyType(
 """w of the torque helper w * (0.25 - mean(abs(action))) per task.
 
 The paper (Sec. 4.2) takes the helper from Tessler et al. (2019) through Hu et al. (2020) and only says w is
-task-specific; method.md asks for w "of the order of the per-step primary reward". All three tasks have
+task-specific; docs/method.md §9 asks for w "of the order of the per-step primary reward". All three tasks have
 actions in [-1, 1]^L, so 0.25 - mean|a| lies in [-0.75, 0.25] and is -0.25 per step under a uniformly random
 policy. Their primary rewards per step, measured under random actions (3,000 steps, seed 0), are
 0.82 ± 0.54 (Hopper-v5), -0.28 ± 0.66 (HalfCheetah-v5) and 0.08 ± 0.59 (Walker2d-v5); Hopper's and
@@ -96,7 +96,7 @@ _PRESETS = (
         provenance=(
             "Paper Sec. 4.1, harmful helper: '-0.1 when the deviation angle of the pole becomes small'. "
             "The 0.05 rad threshold is ours (see the presets module docstring). Expected outcome: the "
-            "learned weight z turns negative (method.md Sec. 5)."
+            "learned weight z turns negative (docs/method.md §8)."
         ),
     ),
     HelperPreset(
@@ -105,7 +105,7 @@ _PRESETS = (
         env_ids=CARTPOLE_ENV_IDS,
         description="+0.1 on every step the pole is near upright (|theta| < 0.05 rad): agrees with r_p.",
         provenance=(
-            "Control asked for by method.md Sec. 5: the harmful helper with its sign flipped. Expected "
+            "A control (docs/method.md §8): the harmful helper with its sign flipped. Expected "
             "outcome: z stays above 1."
         ),
     ),
@@ -115,7 +115,7 @@ _PRESETS = (
         env_ids=CARTPOLE_ENV_IDS,
         description="-0.1 on every step the pole leans far (|theta| > 0.1 rad): a penalty that agrees with r_p.",
         provenance=(
-            "Control asked for by method.md Sec. 5: a helpful penalty, so that an estimator biased toward "
+            "A control (docs/method.md §8): a helpful penalty, so that an estimator biased toward "
             "flipping every penalty is caught. Expected outcome: z stays positive. The 0.1 rad threshold "
             "is ours (see the presets module docstring)."
         ),

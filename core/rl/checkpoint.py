@@ -36,6 +36,7 @@ def save_checkpoint(
             "obs_dim": agent.obs_dim,
             "action_dim": agent.action_dim,
             "discrete": agent.discrete,
+            "value_heads": agent.value_heads,
             "hidden_sizes": list(config.ppo.hidden_sizes),
             "activation": config.ppo.activation,
         },
@@ -102,6 +103,7 @@ def load_policy(path: str | Path) -> Policy:
         discrete=spec["discrete"],
         hidden_sizes=spec["hidden_sizes"],
         activation=spec["activation"],
+        value_heads=spec.get("value_heads", 1),
     )
     agent.load_state_dict(spec["state_dict"])
     norm_spec = payload["obs_normalizer"]

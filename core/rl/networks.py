@@ -48,7 +48,12 @@ def _activation(name: Literal["tanh", "relu"]) -> nn.Module:
 
 
 class ActorCritic(nn.Module):
-    """pi_theta(a|s) (categorical or diagonal Gaussian with state-independent log std) and V(s)."""
+    """pi_theta(a|s) (categorical or diagonal Gaussian with state-independent log std) and V(s).
+
+    The critic may carry extra value heads on the same trunk (``value_heads > 1``): head 0 is PPO's V(s) of the
+    training reward; head 1, when a method asks for it, is V_p(s) of the primary return, trained by the same
+    minibatch steps (``core.rl.ppo.ppo_update``) at almost no extra cost.
+    """
 
     def __init__(
         self,
@@ -59,14 +64,18 @@ class ActorCritic(nn.Module):
         hidden_sizes: Sequence[int] = (64, 64),
         activation: Literal["tanh", "relu"] = "tanh",
         log_std_init: float = 0.0,
+        value_heads: int = 1,
     ) -> None:
         super().__init__()
+        if value_heads < 1:
+            raise ValueError(f"value_heads must be >= 1, got {value_heads}")
         self.obs_dim = obs_dim
         self.action_dim = action_dim
         self.discrete = discrete
         self.activation_name = activation
+        self.value_heads = value_heads
         self.actor = mlp(obs_dim, hidden_sizes, action_dim, activation=activation, out_gain=0.01)
-        self.critic = mlp(obs_dim, hidden_sizes, 1, activation=activation, out_gain=1.0)
+        self.critic = mlp(obs_dim, hidden_sizes, value_heads, activation=activation, out_gain=1.0)
         self.log_std = nn.Parameter(
             torch.full((action_dim,), log_std_init), requires_grad=not discrete
         )
@@ -79,8 +88,12 @@ class ActorCritic(nn.Module):
         return params
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
-        """V(s), ``[B, D] -> [B]``."""
-        return self.critic(obs).squeeze(-1)
+        """V(s) of head 0 (PPO's critic), ``[B, D] -> [B]``."""
+        return self.critic(obs)[..., 0]
+
+    def values(self, obs: torch.Tensor) -> torch.Tensor:
+        """Every value head, ``[B, D] -> [B, value_heads]``."""
+        return self.critic(obs)
 
     def log_prob_entropy(
         self, obs: torch.Tensor, actions: torch.Tensor

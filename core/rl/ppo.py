@@ -59,6 +59,10 @@ class PPOBatch(NamedTuple):
     values: torch.Tensor
     advantages: torch.Tensor
     returns: torch.Tensor
+    primary_values: torch.Tensor | None = None
+    """V_p(s) of the agent's second value head when the batch was collected, or None (one head)."""
+    primary_returns: torch.Tensor | None = None
+    """The targets of that head (primary λ-returns), trained with the same loss, clip and weight as head 0."""
 
 
 def ppo_update(
@@ -74,7 +78,8 @@ def ppo_update(
     mb = config.minibatch_size
     params = [p for p in agent.parameters() if p.requires_grad]
     vclip = config.clip_coef if config.clip_value_loss else None
-    stats = torch.zeros(5)
+    primary = batch.primary_returns is not None and batch.primary_values is not None
+    stats = torch.zeros(6)
     num_minibatches = 0
     for _epoch in range(config.num_epochs):
         stats.zero_()
@@ -93,20 +98,40 @@ def ppo_update(
                 advantages=adv,
                 clip_coef=config.clip_coef,
             )
+            values = agent.values(batch.obs[idx])
             v_loss = value_loss(
-                values=agent.value(batch.obs[idx]),
+                values=values[:, 0],
                 old_values=batch.values[idx],
                 returns=batch.returns[idx],
                 clip_coef=vclip,
             )
+            primary_loss = torch.zeros(())
+            if primary:
+                assert batch.primary_values is not None
+                assert batch.primary_returns is not None
+                primary_loss = value_loss(
+                    values=values[:, 1],
+                    old_values=batch.primary_values[idx],
+                    returns=batch.primary_returns[idx],
+                    clip_coef=vclip,
+                )
             entropy_mean = entropy.mean()
-            loss = pg_loss - config.ent_coef * entropy_mean + config.vf_coef * v_loss
+            loss = (
+                pg_loss - config.ent_coef * entropy_mean + config.vf_coef * (v_loss + primary_loss)
+            )
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             nn.utils.clip_grad_norm_(params, config.max_grad_norm, foreach=True)
             optimizer.step()
             stats += torch.stack(
-                [pg_loss.detach(), v_loss.detach(), entropy_mean.detach(), approx_kl, clip_fraction]
+                [
+                    pg_loss.detach(),
+                    v_loss.detach(),
+                    entropy_mean.detach(),
+                    approx_kl,
+                    clip_fraction,
+                    primary_loss.detach(),
+                ]
             )
             epoch_kls.append(approx_kl)
             num_minibatches += 1
@@ -114,7 +139,7 @@ def ppo_update(
             break
     means = (stats / max(num_minibatches, 1)).tolist()
     explained = explained_variance(batch.values, batch.returns)
-    return {
+    stats_out = {
         "train/policy_loss": means[0],
         "train/value_loss": means[1],
         "train/entropy": means[2],
@@ -122,6 +147,9 @@ def ppo_update(
         "train/clip_fraction": means[4],
         "train/explained_variance": explained,
     }
+    if primary:
+        stats_out["train/primary_value_loss"] = means[5]
+    return stats_out
 
 
 def explained_variance(predictions: torch.Tensor, targets: torch.Tensor) -> float:

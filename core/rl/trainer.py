@@ -58,6 +58,7 @@ def train_with_transform(config: TrainConfig, make_transform: TransformFactory) 
         mode=ppo.vector_mode,
     )
     try:
+        transform = make_transform(transform_context(config, env_description, device))
         discrete = env_description.action_kind == "discrete"
         action_dim = env_description.num_actions if discrete else env_description.action_dim
         assert action_dim is not None
@@ -68,6 +69,7 @@ def train_with_transform(config: TrainConfig, make_transform: TransformFactory) 
             hidden_sizes=ppo.hidden_sizes,
             activation=ppo.activation,
             log_std_init=ppo.log_std_init,
+            value_heads=2 if transform.primary_value_head else 1,
         ).to(device)
         # foreach: one kernel per step for all parameters; the per-tensor loop costs as much as the backward pass.
         optimizer = torch.optim.Adam(
@@ -77,7 +79,6 @@ def train_with_transform(config: TrainConfig, make_transform: TransformFactory) 
             env_description.obs_dim, enabled=ppo.normalize_observations, clip=ppo.obs_clip
         )
         collector = RolloutCollector(pool, normalizer, rng)
-        transform = make_transform(transform_context(config, env_description, device))
         scaler = ReturnScaler(ppo.num_envs, enabled=ppo.normalize_rewards, gamma=ppo.gamma)
         shaped_running = np.zeros(ppo.num_envs)
         recent_returns: deque[float] = deque(maxlen=SUMMARY_WINDOW)
@@ -95,11 +96,16 @@ def train_with_transform(config: TrainConfig, make_transform: TransformFactory) 
                 rollout, agent, helpers, helper_names, helper_rng, env_description, device
             )
 
-            # 2. Score it with the method's reward, then scale it as NormalizeReward would.
+            # 2. Let the method see the fresh batch (the implicit learner's outer step), score it with the
+            #    method's reward, then scale it as NormalizeReward would.
+            early_stats = transform.before_policy_update(batch=batch, agent=agent)
             with torch.no_grad():
                 train_rewards = transform.training_rewards(batch)
             train_rewards_np = train_rewards.double().cpu().numpy()
-            scale = scaler.observe(train_rewards_np, rollout.episode_ended)
+            scale = scaler.observe(
+                transform.normalisation_rewards(batch, train_rewards).double().cpu().numpy(),
+                rollout.episode_ended,
+            )
             scaled = (train_rewards * scale).clamp(-ppo.reward_clip, ppo.reward_clip)
             shaped_returns = _episode_sums(train_rewards_np, rollout.episode_ended, shaped_running)
 
@@ -114,6 +120,7 @@ def train_with_transform(config: TrainConfig, make_transform: TransformFactory) 
                     gamma=transform.discount(),
                     gae_lambda=ppo.gae_lambda,
                 )
+            primary_returns = transform.primary_returns(batch)
             flat = PPOBatch(
                 obs=batch.obs.flatten(0, 1),
                 actions=batch.actions.flatten(0, 1),
@@ -121,6 +128,10 @@ def train_with_transform(config: TrainConfig, make_transform: TransformFactory) 
                 values=batch.values.flatten(),
                 advantages=advantages.flatten(),
                 returns=(advantages + batch.values).flatten(),
+                primary_values=None
+                if batch.primary_values is None
+                else batch.primary_values.flatten(),
+                primary_returns=None if primary_returns is None else primary_returns.flatten(),
             )
             train_stats = ppo_update(
                 agent=agent,
@@ -141,6 +152,7 @@ def train_with_transform(config: TrainConfig, make_transform: TransformFactory) 
             values: dict[str, float] = {
                 **train_stats,
                 **helper_stats,
+                **early_stats,
                 **shaping_stats,
                 "train/learning_rate": lr,
                 "train/reward_scale": scale,
@@ -205,6 +217,7 @@ def transform_context(
         total_steps=config.total_steps,
         seed=config.seed,
         device=device,
+        ppo=ppo,
     )
 
 
@@ -247,8 +260,10 @@ def shaping_batch(
     actions = tensor(rollout.actions, torch.int64 if agent.discrete else torch.float32)
     with torch.no_grad():
         log_probs, _ = agent.log_prob_entropy(obs.flatten(0, 1), actions.flatten(0, 1))
-        values = agent.value(obs.flatten(0, 1)).reshape(steps, n)
-        next_values = agent.value(next_obs.flatten(0, 1)).reshape(steps, n)
+        all_values = agent.values(obs.flatten(0, 1)).reshape(steps, n, -1)
+        all_next_values = agent.values(next_obs.flatten(0, 1)).reshape(steps, n, -1)
+    values, next_values = all_values[..., 0], all_next_values[..., 0]
+    primary = all_values.shape[-1] > 1
     batch = ShapingBatch(
         rollout=rollout,
         obs=obs,
@@ -262,6 +277,8 @@ def shaping_batch(
         log_probs=log_probs.reshape(steps, n),
         values=values,
         next_values=next_values,
+        primary_values=all_values[..., 1] if primary else None,
+        primary_next_values=all_next_values[..., 1] if primary else None,
     )
     return batch, stats
 

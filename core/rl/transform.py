@@ -1,8 +1,10 @@
 """The pluggable reward transform: what PPO trains on, decided by the method, never by PPO itself.
 
-PPO calls ``training_rewards`` once per rollout, discounts with ``discount()`` and, after its own update, hands
-the batch back through ``after_policy_update`` so a method can learn its reward (potentials, z_phi, ...).
-The primary reward is recorded by the loop before any transform sees it.
+For every rollout the loop calls, in this order: ``before_policy_update`` (the batch was just collected by the
+current policy: a method may learn from it before scoring it, as the implicit learner measures its outer
+gradient on fresh data), ``training_rewards`` (what PPO trains on), ``discount()``, PPO's own update, and
+``after_policy_update`` (learn from the batch PPO just fitted: potentials, z_phi, ...). The primary reward is
+recorded by the loop before any transform sees it.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from core.config import PPOConfig
 from core.envs.variables import EnvDescription
 from core.rl.networks import ActorCritic
 from core.rl.rollout import Rollout
@@ -35,6 +38,13 @@ class TransformContext:
     total_steps: int
     seed: int
     device: torch.device
+    ppo: PPOConfig
+    """PPO's hyperparameters: the update a meta-learner differentiates (clipping, minibatches, epochs, schedule)."""
+
+    @property
+    def num_iterations(self) -> int:
+        """PPO iterations of the run (rollouts, rounded up), for schedules that follow PPO's."""
+        return max(1, -(-self.total_steps // self.ppo.batch_size))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -61,13 +71,26 @@ class ShapingBatch:
     """V(s_t) of the PPO critic."""
     next_values: torch.Tensor
     """V(s_{t+1}) of the PPO critic (the real next state at episode ends)."""
+    primary_values: torch.Tensor | None = None
+    """V_p(s_t) of the agent's primary value head (transforms with ``primary_value_head``), else None."""
+    primary_next_values: torch.Tensor | None = None
+    """V_p(s_{t+1}) of that head, else None."""
 
 
 class RewardTransform:
     """Plain PPO: train on the primary reward r_p, with the task discount. Methods subclass this."""
 
+    primary_value_head: bool = False
+    """Whether the agent's critic carries a second head V_p(s) of the primary return (task γ), trained by PPO's
+    own minibatch steps on the targets ``primary_returns`` gives."""
+
     def __init__(self, context: TransformContext) -> None:
         self.context = context
+
+    def primary_returns(self, batch: ShapingBatch) -> torch.Tensor | None:
+        """``[T, N]`` targets of the primary value head for this batch (after ``before_policy_update``), or None."""
+        del batch
+        return None
 
     def training_rewards(self, batch: ShapingBatch) -> torch.Tensor:
         """The ``[T, N]`` reward PPO trains on (before PPO's reward scaling)."""
@@ -76,6 +99,20 @@ class RewardTransform:
     def discount(self) -> float:
         """The discount PPO's GAE uses."""
         return self.context.gamma
+
+    def normalisation_rewards(
+        self, batch: ShapingBatch, training_rewards: torch.Tensor
+    ) -> torch.Tensor:
+        """The ``[T, N]`` rewards whose discounted return's running std scales the training reward (PPO's
+        reward normalisation): the training rewards themselves, as gymnasium's NormalizeReward does."""
+        del batch
+        return training_rewards
+
+    def before_policy_update(self, *, batch: ShapingBatch, agent: ActorCritic) -> dict[str, float]:
+        """See a freshly collected batch (``agent`` is the policy that collected it) before it is scored;
+        returns metrics (``shaping/...``)."""
+        del batch, agent
+        return {}
 
     def after_policy_update(
         self, *, batch: ShapingBatch, agent: ActorCritic, reward_scale: float

@@ -1,4 +1,4 @@
-"""Reward shaping by bi-level implicit gradients: the math of method.md Sec. 2-3, as pure functions.
+"""Reward shaping by bi-level implicit gradients: the math of docs/method.md, as pure functions.
 
 Modules:
     ``core.shaping.reward_model``: the learned reward r_φ of Eq. (4) and the regulariser of Eq. (5).
@@ -25,13 +25,13 @@ J_p                    ``primary objective``      outer objective: primary retur
 L(θ, φ)                ``inner_surrogate``        inner objective PPO maximises on r_φ, γ_φ
 g_p = ∇_θ J_p          ``outer_gradient``         flat ``[P]``
 H_θ = ∇²_θ L           ``hessian_theta``          inner Hessian; A = −H_θ (+ δI) for a maximisation
-H_φθ = ∇_φ ∇_θ L       ``hessian_phi_theta``      mixed second derivative, called B in method.md
+H_φθ = ∇_φ ∇_θ L       ``hessian_phi_theta``      mixed second derivative, called B in docs/method.md
 u = A⁻¹ g_p            ``solution`` / ``u``       the linear-solve result
 λ_γ, λ_f               ``gamma_penalty``,         regulariser weights of Eq. (5)
                        ``bonus_penalty``
 =====================  =========================  ==================================================
 
-Sign convention (method.md Sec. 3, used everywhere here): both levels are maximisations,
+Sign convention (docs/method.md §2, used everywhere here): both levels are maximisations,
 θ*(φ) = argmax_θ L(θ, φ) and φ* = argmax_φ J_p(θ*(φ)). Then dθ*/dφ = A⁻¹B with A = −H_θ and
 dJ_p/dφ = g_pᵀ A⁻¹ B, which is Eq. (7)'s −g H_θ⁻¹ H_φ written with a positive-definite A. Every returned
 meta-gradient is an *ascent* direction: give a torch optimiser ``-grad`` or ``maximize=True``.

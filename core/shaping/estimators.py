@@ -1,18 +1,25 @@
-"""Sampled estimators of the implicit meta-gradient's pieces from one PPO batch (method.md Sec. 3, items 1, 2, 4, 6).
+"""Sampled estimators of the implicit meta-gradient's pieces from PPO batches (docs/method.md, "Estimators").
 
 All functions are pure and batch-shape agnostic (``[B]`` or ``[T, N]``). The learner composes them as
 
-    w      = importance_weights(log_prob=..., old_log_prob=...)           # Remark 1: reuse the batch at θ
-    g_p    = ∇_θ primary_surrogate(weights=w, primary_advantages=A_p)      # A_p standardised, detached
-    A_φ    = shaped_advantages(shaped_rewards=r_φ, ..., learned_gamma=γ_φ) # in-graph GAE, NOT normalised
-    L      = inner_surrogate(weights=w, shaped_advantages=A_φ, entropy=H, entropy_coef=c)
+    # g_p on the NEXT batch, collected by the policy PPO's update produced (on-policy there: w = 1)
+    w'     = importance_weights(log_prob=..., old_log_prob=...)
+    g_p    = ∇_θ primary_surrogate(weights=w', primary_advantages=Â_p)        # Â_p standardised, detached
+    # L(θ, φ) on the batch PPO just fitted: the update PPO really made, differentiable in φ
+    r̃_φ    = scale_following_rewards(r_φ, reward_scale=s, ...)               # PPO's reward scaling, in graph
+    A_φ    = shaped_advantages(shaped_rewards=r̃_φ, ..., learned_gamma=γ_φ)   # in-graph GAE
+    Â_φ    = minibatch_standardised(A_φ, order=..., minibatch_size=...)      # PPO's per-minibatch statistics
+    L      = clipped_inner_surrogate(log_prob=..., old_log_prob=..., advantages=Â_φ, clip_coef=ε, ...)
     ∇_θL   = implicit.gradient_with_graph(L, θ)
     result = implicit.implicit_gradient(outer_gradient=flatten(g_p),
-                                        matvec=implicit.negated_hessian_matvec(∇_θL, θ),   # or fisher_matvec
-                                        mixed_vjp=implicit.hessian_phi_theta_vjp(∇_θL, φ), # or ..._by_jvp here
+                                        matvec=implicit.fisher_matvec(kl, θ),     # or negated_hessian_matvec
+                                        mixed_vjp=implicit.hessian_phi_theta_vjp(∇_θL, φ),
                                         solve=implicit.make_linear_solver(...))
 
-θ is the ACTOR's parameters only; r_p, r_h, the critics and old log-probs come from the batch.
+θ is the ACTOR's parameters only; r_p, r_h, the critics and old log-probs come from the batches.
+``inner_surrogate`` (raw advantages, truncated importance weights, no clipping) is the surrogate of earlier
+versions, kept as the ``outer_surrogate="raw"`` ablation: its mixed derivative rewards any change of φ that
+makes PPO's step larger, whatever the primary return gains.
 """
 
 from __future__ import annotations
@@ -21,7 +28,8 @@ from collections.abc import Sequence
 
 import torch
 
-from core.rl.returns import gae_advantages
+from core.rl.ppo import clipped_surrogate_loss
+from core.rl.returns import discounted_returns, gae_advantages
 from core.shaping.implicit import MixedVjp, unflatten_vector
 
 DEFAULT_MAX_IMPORTANCE_WEIGHT = 2.0
@@ -32,12 +40,12 @@ only on the few outliers that would dominate the variance (ACER truncates at 10,
 def standardised_advantages(
     advantages: torch.Tensor, *, scale: bool = True, eps: float = 1e-8
 ) -> torch.Tensor:
-    """Â = (A − mean A) / (std A + ε) over the whole batch, detached (method.md Sec. 3, item 1).
+    """Â = (A − mean A) / (std A + ε) over the whole batch, detached: the primary advantages of g_p.
 
-    For the PRIMARY advantages A_p only. Centring matters for the meta-gradient: a raw A_p has a positive mean
-    while the policy improves (V_p lags), and that bias pushes every helper toward "more reward". Never apply it
-    to A_φ through the graph (see ``shaped_advantages``). ``scale=False`` only centres (an unbiased baseline up
-    to O(1/B); scaling divides g_p by std A_p, which with Adam on φ changes little).
+    Centring matters for the meta-gradient: a raw A_p has a positive mean while the policy improves (V_p lags),
+    and that bias pushes every helper toward "more reward". (The shaped advantages A_φ are standardised too, but
+    inside the graph and per minibatch, as PPO does: ``minibatch_standardised``.) ``scale=False`` only centres
+    (an unbiased baseline up to O(1/B); scaling divides g_p by std A_p, which with Adam on φ changes little).
 
     Args:
         advantages: ``[...]``, any batch shape; the statistics are over all entries.
@@ -80,7 +88,7 @@ def importance_weights(
 
 
 def primary_surrogate(*, weights: torch.Tensor, primary_advantages: torch.Tensor) -> torch.Tensor:
-    """J̃_p(θ) = mean_t w_t Â_p,t, whose θ-gradient is the primary policy gradient g_p (Eq. (1); method.md item 1).
+    """J̃_p(θ) = mean_t w_t Â_p,t, whose θ-gradient is the primary policy gradient g_p (Eq. (1)).
 
     Args:
         weights: ``importance_weights(...)``, ``[...]``, with a graph to θ.
@@ -106,13 +114,13 @@ def shaped_advantages(
     learned_gamma: torch.Tensor | float,
     gae_lambda: float,
 ) -> torch.Tensor:
-    """A_φ = GAE(r_φ, V_φ; γ_φ, λ) inside the autograd graph, differentiable in φ (method.md Sec. 3, item 2).
+    """A_φ = GAE(r_φ, V_φ; γ_φ, λ) inside the autograd graph, differentiable in φ.
 
     δ_t = r_φ,t + γ_φ (1 − term_t) V(s_{t+1}) − V(s_t);   A_t = δ_t + γ_φ λ (1 − end_t) A_{t+1}
 
     The critic values are detached (V_φ is trained separately on detached targets), so φ enters through r_φ and
-    γ_φ only. Deliberately NOT normalised: much of a helper's effect is a near-constant shift of A_φ, and a
-    differentiable mean/std would remove exactly that signal (measured: the flip disappears).
+    γ_φ only. Computed by a log-depth scan (``gae_advantages(..., parallel=True)``): the meta-gradient
+    differentiates it twice, and a T-step Python loop would cost more than PPO's whole update.
 
     Args:
         shaped_rewards: r_φ, ``[T, N]``, with a graph to φ.
@@ -125,6 +133,7 @@ def shaped_advantages(
         A_φ, ``[T, N]``, with a graph to φ.
     """
     return gae_advantages(
+        parallel=True,
         rewards=shaped_rewards,
         values=values.detach(),
         next_values=next_values.detach(),
@@ -142,11 +151,12 @@ def inner_surrogate(
     entropy: torch.Tensor | None = None,
     entropy_coef: float = 0.0,
 ) -> torch.Tensor:
-    """L(θ, φ) = mean_t w_t A_φ,t + c_H mean_t H[π_θ(·|s_t)], the inner objective PPO maximises (method.md item 2).
+    """L_raw(θ, φ) = mean_t w_t A_φ,t + c_H mean_t H[π_θ(·|s_t)]: the raw surrogate (the ``raw`` ablation).
 
-    Its θ-Hessian is E[A_φ w (∇² log π + ∇ log π ∇ log πᵀ)] + c_H ∇²H: include the entropy bonus whenever PPO
-    uses one, since it is part of the curvature of the problem PPO really solves. It does not depend on φ, so it
-    does not change B.
+    Raw advantages and no clipping: NOT the objective PPO maximises (``clipped_inner_surrogate`` is). Its mixed
+    derivative B grows with the scale and the mean of A_φ, which PPO's step ignores, so it pushes positive
+    constant helpers up and negative ones down (docs/method.md). Its θ-Hessian is
+    E[A_φ w (∇² log π + ∇ log π ∇ log πᵀ)] + c_H ∇²H.
 
     Args:
         weights: ``importance_weights(...)``, ``[...]``, with a graph to θ.
@@ -162,6 +172,122 @@ def inner_surrogate(
             f"weights {tuple(weights.shape)} and shaped_advantages {tuple(shaped_advantages.shape)} must match"
         )
     surrogate = (weights * shaped_advantages).mean()
+    if entropy is not None and entropy_coef != 0.0:
+        surrogate = surrogate + entropy_coef * entropy.mean()
+    return surrogate
+
+
+def scale_following_rewards(
+    shaped_rewards: torch.Tensor,
+    *,
+    reward_scale: float,
+    episode_ended: torch.Tensor,
+    gamma: float,
+    reward_clip: float,
+    eps: float = 1e-8,
+) -> torch.Tensor:
+    """r̃_φ = clip(r_φ · s · sg(σ_φ) / σ_φ, ±c): the reward PPO trained on, with its scaling differentiable.
+
+    PPO divides its training reward by the running std of its discounted return (``ReturnScaler``) and clips it
+    to ±c, so at the scaler's fixed point a reward multiplied by k > 0 trains exactly as before. σ_φ is the std
+    over this batch of the discounted returns of r_φ (``core.rl.returns.discounted_returns``, task γ, as the
+    scaler computes them); at the current φ the value is exactly PPO's s · r_φ, and the derivative carries the
+    scaler's response: ∂/∂φ of (k r_φ) · s σ/(kσ) is zero. Without it the critic values (detached, fitted at the
+    old scale) turn a pure rescaling into a change of A_φ, and z of a constant helper on CartPole drifts.
+
+    Args:
+        shaped_rewards: r_φ, ``[T, N]``, with a graph to φ.
+        reward_scale: s, the scale PPO applied to this batch (1 when PPO does not scale rewards).
+        episode_ended: ``[T, N]`` booleans.
+        gamma: the discount of PPO's reward scaler (the task γ).
+        reward_clip: c, PPO's clip of the scaled rewards.
+        eps: guards a zero std (a batch of constant returns).
+
+    Returns:
+        r̃_φ, ``[T, N]``, with a graph to φ.
+    """
+    returns = discounted_returns(rewards=shaped_rewards, episode_ended=episode_ended, gamma=gamma)
+    spread = returns.std(correction=0) + eps
+    return (shaped_rewards * (reward_scale * spread.detach() / spread)).clamp(
+        -reward_clip, reward_clip
+    )
+
+
+def minibatch_standardised(
+    advantages: torch.Tensor, *, order: torch.Tensor, minibatch_size: int, eps: float = 1e-8
+) -> torch.Tensor:
+    """Â_t = (A_t − mean_m A) / (std_m A + ε) over the minibatch m holding t, inside the graph (as PPO does).
+
+    PPO's update standardises each minibatch's advantages with that minibatch's mean and (Bessel-corrected)
+    std, so its step does not depend on the scale or the mean of A_φ; differentiating anything else
+    differentiates an update PPO does not make. ``order`` is a permutation of the flat batch split into
+    consecutive minibatches, as one of PPO's epochs shuffles it.
+
+    Args:
+        advantages: A_φ, flat ``[B]``, with a graph to φ.
+        order: ``[B]`` int64, a permutation of ``range(B)``.
+        minibatch_size: PPO's minibatch size; must divide B. Below 2, A is returned unchanged (PPO skips it).
+        eps: PPO's 1e-8.
+
+    Returns:
+        Â, ``[B]``, in the original order, with a graph to φ.
+    """
+    size = advantages.shape[0]
+    if advantages.dim() != 1 or order.shape != (size,):
+        raise ValueError(
+            f"advantages must be flat [B] and order a [B] permutation, got {tuple(advantages.shape)} "
+            f"and {tuple(order.shape)}"
+        )
+    if minibatch_size < 2:
+        return advantages
+    if size % minibatch_size:
+        raise ValueError(f"minibatch_size {minibatch_size} does not divide the batch of {size}")
+    groups = advantages[order].view(-1, minibatch_size)
+    standardised = (groups - groups.mean(1, keepdim=True)) / (groups.std(1, keepdim=True) + eps)
+    inverse = torch.empty_like(order)
+    inverse[order] = torch.arange(size, device=order.device)
+    return standardised.reshape(-1)[inverse]
+
+
+def clipped_inner_surrogate(
+    *,
+    log_prob: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantages: torch.Tensor,
+    clip_coef: float,
+    entropy: torch.Tensor | None = None,
+    entropy_coef: float = 0.0,
+) -> torch.Tensor:
+    """L(θ, φ) = mean_t min(ρ_t Â_t, clip(ρ_t, 1 ± ε) Â_t) + c_H mean_t H[π_θ(·|s_t)]: what PPO maximises.
+
+    ρ_t = π_θ(a_t|s_t) / π_old(a_t|s_t), the full ratio PPO uses (no truncation); Â from
+    ``minibatch_standardised``. With equal minibatches the mean over the batch is the mean of PPO's minibatch
+    objectives. A sample whose ratio is clipped contributes no θ-gradient, hence nothing to H_θ or B: the
+    meta-gradient sees the samples PPO's update could still move. The entropy bonus is part of the curvature,
+    not of B (it does not depend on φ).
+
+    Args:
+        log_prob: log π_θ(a_t|s_t) with a graph to θ, ``[B]``.
+        old_log_prob: log π_old(a_t|s_t) of the policy that collected the batch, ``[B]``.
+        advantages: Â_φ with a graph to φ, ``[B]``.
+        clip_coef: ε.
+        entropy: per-sample entropy with a graph to θ, ``[B]``, or None.
+        entropy_coef: c_H (PPO's ent_coef).
+
+    Returns:
+        0-d tensor with graphs to θ and φ.
+    """
+    if log_prob.shape != advantages.shape:
+        raise ValueError(
+            f"log_prob {tuple(log_prob.shape)} and advantages {tuple(advantages.shape)} must match"
+        )
+    loss, _, _ = clipped_surrogate_loss(
+        log_prob=log_prob,
+        old_log_prob=old_log_prob.detach(),
+        advantages=advantages,
+        clip_coef=clip_coef,
+    )
+    surrogate = -loss
     if entropy is not None and entropy_coef != 0.0:
         surrogate = surrogate + entropy_coef * entropy.mean()
     return surrogate
@@ -211,7 +337,7 @@ def hessian_phi_theta_vjp_by_jvp(
     shaped_advantages: torch.Tensor,
     phi: Sequence[torch.Tensor],
 ) -> MixedVjp:
-    """u ↦ uᵀB = ∇_φ mean_t c_t A_φ,t with c_t = sg(w_t · u·∇_θ log π(a_t|s_t)) (method.md Sec. 3, item 4).
+    """u ↦ uᵀB = ∇_φ mean_t c_t A_φ,t with c_t = sg(w_t · u·∇_θ log π(a_t|s_t)), for the raw surrogate.
 
     Equals ``implicit.hessian_phi_theta_vjp(∇_θL, φ)`` for L = ``inner_surrogate(weights, A_φ)`` (w and log π do
     not depend on φ; the entropy term drops out of B) without building ∇_θL with a graph, which the ``fisher``

@@ -1,4 +1,4 @@
-"""Solver-agnostic implicit meta-gradient of a bi-level maximisation (paper Eq. (3), (7); method.md Sec. 3).
+"""Solver-agnostic implicit meta-gradient of a bi-level maximisation (paper Eq. (3), (7); docs/method.md §2, §5).
 
 Everything here is a pure function over lists of parameter tensors and flat vectors: the curvature enters only
 through a ``matvec`` (v ↦ A v), the mixed term only through a ``mixed_vjp`` (u ↦ uᵀB), so the same
@@ -29,11 +29,11 @@ SolverName = Literal["exact", "cg", "neumann", "identity"]
 DEFAULT_CG_ITERATIONS = 10
 """TRPO's conjugate-gradient budget (Schulman et al. 2015; SB3's TRPO uses 15)."""
 DEFAULT_DAMPING = 0.1
-"""TRPO's cg_damping, on a curvature of order 1 (method.md measured −H eigenvalues in [−2.7, 3.9])."""
+"""TRPO's cg_damping, on a curvature of order 1 (docs/method.md §9: −H eigenvalues measured in [−2.7, 3.9])."""
 DEFAULT_TOLERANCE = 1e-10
 """Relative residual ‖r‖/‖b‖ at which CG stops early; small so the iteration budget normally decides."""
 DEFAULT_NEUMANN_ALPHA = 1e-3
-"""BARFI's step size. With K = 5 this is ≈ 6α·b, i.e. the identity direction (method.md Sec. 4)."""
+"""BARFI's step size. With K = 5 this is ≈ 6α·b, i.e. the identity direction (docs/method.md §9)."""
 DEFAULT_NEUMANN_TERMS = 5
 """BARFI's K: u = α Σ_{j=0..K} (I − αA)^j b uses K + 1 terms."""
 DEFAULT_IDENTITY_ALPHA = 1.0
@@ -160,7 +160,7 @@ def hessian_matvec(gradients: Sequence[torch.Tensor], params: Sequence[torch.Ten
 def negated_hessian_matvec(
     gradients: Sequence[torch.Tensor], params: Sequence[torch.Tensor]
 ) -> Matvec:
-    """v ↦ −H_θ v: the operator A of method.md Sec. 3 (positive definite near a maximum of L)."""
+    """v ↦ −H_θ v: the operator A of docs/method.md §2 (positive definite near a maximum of L)."""
 
     def matvec(vector: torch.Tensor) -> torch.Tensor:
         return -hessian_vector_product(gradients, params, vector)
@@ -177,7 +177,7 @@ def fisher_matvec(
 ) -> Matvec:
     """v ↦ (F/η + δI) v with F v = ∇²_θ KL(π_fixed ‖ π_θ) v at θ = current (TRPO's Fisher-vector product).
 
-    A = F/η is the curvature of the KL-proximal inner step argmax_θ L − KL/η (method.md Sec. 3, solver
+    A = F/η is the curvature of the KL-proximal inner step argmax_θ L − KL/η (docs/method.md §5, solver
     ``fisher``): positive semi-definite whatever the surrogate's curvature, so CG on it is safe.
 
     Args:
@@ -205,7 +205,7 @@ def fisher_matvec(
 def hessian_phi_theta_vjp(
     inner_gradients: Sequence[torch.Tensor], phi: Sequence[torch.Tensor]
 ) -> MixedVjp:
-    """u ↦ uᵀ H_φθ = ∇_φ (u · ∇_θ L) by double backward (B of method.md, H_φ of Eq. (7)).
+    """u ↦ uᵀ H_φθ = ∇_φ (u · ∇_θ L) by double backward (B of docs/method.md §2, H_φ of Eq. (7)).
 
     Args:
         inner_gradients: ∇_θ L from ``gradient_with_graph(L, theta)``; L must have its graph to φ (in-graph GAE).
@@ -346,7 +346,7 @@ def neumann_series(
 
     Converges to (A + δI)⁻¹ b as K → ∞ only when 0 < α λ < 2 for every eigenvalue λ of A + δI; it diverges
     geometrically along negative-curvature directions. With BARFI's α = 1e-3, K = 5 it is ≈ 6α b, the identity
-    direction: check the logged cosine before crediting curvature (method.md Sec. 4).
+    direction: check the logged cosine before crediting curvature (docs/method.md §9).
 
     The residual is exact and free: b − (A + δI)u = (I − α(A + δI))^{K+1} b, the next term of the series.
     ``negative_curvature`` is set if some series term pⱼ has pⱼᵀ(A + δI)pⱼ ≤ 0 (a free by-product of the
@@ -400,7 +400,7 @@ def make_linear_solver(
 ) -> LinearSolver:
     """Bind a solver's hyperparameters: ``solve = make_linear_solver("cg", iterations=10); solve(matvec, b)``.
 
-    method.md's ``fisher`` solver is ``"cg"`` applied to ``fisher_matvec``; its ``cg`` is ``"cg"`` applied to
+    docs/method.md's ``fisher`` solver is ``"cg"`` applied to ``fisher_matvec``; its ``cg`` is ``"cg"`` applied to
     ``negated_hessian_matvec``. ``damping`` applies to exact, cg and neumann; identity ignores A altogether.
     """
     if name == "exact":
@@ -457,7 +457,7 @@ def implicit_gradient(
         solve: a ``LinearSolver`` (``make_linear_solver(...)``), so the solver is a hyperparameter.
         direct_gradients: ∂J/∂φ at fixed θ (e.g. the regulariser of Eq. (5)), added per φ tensor.
         compare_with_identity: also compute g_pᵀB (one extra mixed product) and log the cosine between it and
-            the implicit meta-gradient: ≈ 1 means the curvature changed nothing (method.md Sec. 4).
+            the implicit meta-gradient: ≈ 1 means the curvature changed nothing (docs/method.md §9).
 
     Returns:
         ``ImplicitGradient`` with the ascent gradients per φ tensor, the solve, and a stats dict.

@@ -1,27 +1,35 @@
 """The paper's method: PPO on r_φ (Eq. 4) with φ learned by implicit meta-gradients of the primary return (Eq. 7).
 
-One outer step, after PPO's epochs on the batch (method.md Sec. 3):
+The outer step differentiates the update PPO really made (docs/method.md). For the update of iteration k, on
+batch D_k, it waits for the next batch D_{k+1}, collected by the policy that update produced:
 
-    1. A_p  = GAE(r_p, V_p; task γ), centred and scaled              -> g_p = ∇_θ mean w_t A_p,t   (Remark 1 weights)
-    2. A_φ  = GAE(r_φ, V_φ; γ_φ) inside the graph                      -> L(θ, φ) = mean w_t A_φ,t (+ entropy)
+    1. Â_p  = GAE(r_p, V_p; task γ) on D_{k+1}, standardised           -> g_p = ∇_θ mean Â_p log π_θ  (fresh data)
+    2. Â_φ  = PPO's advantages of D_k as a function of φ: reward scaling, in-graph GAE on r_φ and γ_φ, and the
+              per-minibatch standardisation, all differentiable       -> L(θ, φ) = PPO's clipped surrogate
     3. u    = A⁻¹ g_p with A = F/η (fisher), −H_θ (cg, neumann) or I/α (identity), damped
-    4. dJ/dφ = uᵀ ∇_φ∇_θ L  + ∇_φ R(φ) (Eq. 5 regulariser)            -> Adam ascent on φ
-    5. fit V_p to the primary λ-returns.
+    4. dJ/dφ = uᵀ ∇_φ∇_θ L + ∇_φ R(φ) (the regulariser)                -> clipped, then an Adam ascent step on φ
+    5. PPO's update on D_{k+1} also fits V_p (the critic's second head) to D_{k+1}'s primary λ-returns.
 
+Then D_{k+1} is scored with the new φ and PPO updates on it. ``outer_gradient_batch="same"`` measures g_p on D_k
+itself (Remark 1's reuse, with truncated importance weights): biased, because θ was just fitted to that data.
+``outer_surrogate="raw"`` differentiates the raw, unclipped surrogate of earlier versions (an ablation).
 ``solver="identity"`` is the one-step meta-gradient: the BiPaRS baseline is exactly this class with that solver.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import torch
 
+from core.events import helper_metric_key
 from core.rl.networks import ActorCritic
+from core.rl.normalization import RunningMeanStd
 from core.rl.transform import RewardTransform, ShapingBatch, TransformContext
 from core.shaping import estimators, implicit
-from core.shaping.primary_critic import PrimaryCritic
+from core.shaping.primary_critic import PrimaryCritic, PrimaryTargets
 from core.shaping.reward_model import RewardModel, bonus_reward_statistics, helper_weight_statistics
 
 SolverChoice = Literal["fisher", "cg", "neumann", "identity"]
@@ -29,10 +37,10 @@ SolverChoice = Literal["fisher", "cg", "neumann", "identity"]
 
 @dataclass(frozen=True, kw_only=True)
 class ImplicitShapingConfig:
-    """Bi-level reward learning with implicit gradients (the paper; estimators of method.md Sec. 3).
+    """Bi-level reward learning with implicit gradients (the paper; docs/method.md).
 
-    Defaults: the outer learning rate is method.md's calibration on CartPole (3e-3 flipped a harmful helper in
-    5 of 6 seeds within 100k steps); CG budget and damping are TRPO's; penalties are method.md's 1e-3.
+    Defaults: the outer learning rate and gradient clip come from the sweep over seeds in docs/method.md; CG
+    budget and damping are TRPO's.
     """
 
     mode: Literal["shaping", "intrinsic", "intrinsic_only"] = "shaping"
@@ -45,10 +53,26 @@ class ImplicitShapingConfig:
     """Learn the inner discount gamma_phi = sigmoid(omega), initialised at the task gamma."""
     solver: SolverChoice = "fisher"
     """How u = A^-1 g_p is solved: fisher (CG on the KL Fisher, always PD), cg (CG on -H with a negative-curvature stop), neumann (series), identity (one-step meta-gradient)."""
+    outer_surrogate: Literal["ppo", "raw"] = "ppo"
+    """The inner objective differentiated: ppo (PPO's clipped surrogate on its scaled, per-minibatch standardised advantages, as the update really was) or raw (unclipped, unstandardised: the biased ablation)."""
+    outer_gradient_batch: Literal["next", "same"] = "next"
+    """Where g_p is measured: next (the following rollout, collected by the updated policy: unbiased) or same (the batch PPO just fitted, importance-weighted: biased)."""
     outer_learning_rate: float = 3e-3
-    """Adam step size of the reward parameters phi."""
+    """Adam step size of the reward networks (the state-dependent part of z_phi, f_phi, gamma_phi)."""
+    helper_weight_learning_rate: float = 0.1
+    """Adam step size of each helper's weight z-bar (the number the verdict reads)."""
+    state_dependent_weights: bool = False
+    """Let z_phi vary over states and actions around z-bar (z = z-bar + delta(s, a) - mean delta); off: one weight per helper, which keeps a helper that only rescales r_p exactly at its weight (docs/method.md)."""
+    state_dependence_penalty: float = 0.01
+    """lambda_delta: penalty lambda_delta mean (delta - mean delta)^2 on how far z strays from z-bar across states."""
+    outer_max_grad_norm: float = 1.0
+    """Clip of the meta-gradient's global norm before the Adam step (0 disables)."""
+    reward_normalisation: Literal["shaped", "primary"] = "shaped"
+    """What PPO's reward scale is measured on: shaped (the running std of r_phi's discounted return, as PPO does for any reward) or primary (r_p's alone, so z also sets the size of the shaped reward; an ablation)."""
+    outer_steps: int = 1
+    """Outer (phi) steps per outer update, each recomputing the mixed term at the new phi."""
     outer_every: int = 1
-    """Run the outer step every this many PPO iterations."""
+    """Run the outer update every this many PPO iterations."""
     cg_iterations: int = 10
     """Conjugate-gradient iterations (fisher and cg solvers)."""
     cg_damping: float = 0.1
@@ -62,36 +86,42 @@ class ImplicitShapingConfig:
     identity_alpha: float = 1.0
     """Scale alpha of the identity solver u = alpha g_p."""
     max_importance_weight: float = 2.0
-    """Truncation of pi_theta/pi_old when the batch is reused after the PPO update (Remark 1)."""
+    """Truncation of pi_theta/pi_old where a batch is reused off-policy (outer_gradient_batch=same, outer_surrogate=raw)."""
     gamma_penalty: float = 1e-3
-    """lambda_gamma of Eq. (5): penalty on gamma_phi^2."""
-    bonus_penalty: float = 1e-3
-    """lambda_f of Eq. (5): weight of mean sigmoid(f_phi^2), as printed (rewards a non-sparse f)."""
+    """lambda_gamma: penalty lambda_gamma (gamma_phi - gamma)^2 on the learned discount's distance from the task's."""
+    bonus_bound: float = 1.0
+    """f_phi = c tanh(g / c) with c = bonus_bound x the running mean of |r_p| per step."""
+    bonus_penalty: float = 1e-2
+    """lambda_f: penalty lambda_f mean (f_phi / c)^2 on the learned reward's size."""
     reward_hidden_sizes: tuple[int, ...] = (64, 64)
     """Hidden widths of the z_phi and f_phi networks."""
-    primary_critic_learning_rate: float = 1e-3
-    """Adam step size of the primary-return critic V_p (task gamma, never gamma_phi)."""
-    primary_critic_steps: int = 20
-    """Full-batch Adam steps on V_p per outer step."""
 
     def __post_init__(self) -> None:
         for name in (
             "outer_learning_rate",
+            "helper_weight_learning_rate",
+            "outer_steps",
             "outer_every",
             "cg_iterations",
             "fisher_eta",
             "neumann_terms",
             "identity_alpha",
             "max_importance_weight",
-            "primary_critic_learning_rate",
-            "primary_critic_steps",
+            "bonus_bound",
         ):
             if getattr(self, name) <= 0:
                 raise ValueError(
                     f"ImplicitShapingConfig.{name} must be > 0, got {getattr(self, name)}"
                 )
-        if self.cg_damping < 0:
-            raise ValueError(f"cg_damping must be >= 0, got {self.cg_damping}")
+        for name in (
+            "cg_damping",
+            "outer_max_grad_norm",
+            "gamma_penalty",
+            "bonus_penalty",
+            "state_dependence_penalty",
+        ):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.mode == "shaping" and not (
             self.learn_helper_weights or self.learn_bonus or self.learn_gamma
         ):
@@ -100,8 +130,21 @@ class ImplicitShapingConfig:
             )
 
 
+@dataclass(frozen=True)
+class InnerProblem:
+    """What the outer step needs of one PPO update: its batch, reward scale and minibatch partition."""
+
+    batch: ShapingBatch
+    reward_scale: float
+    """The scale PPO applied to this batch's training rewards."""
+    order: torch.Tensor
+    """``[B]`` a permutation splitting the flat batch into PPO-sized minibatches, drawn as PPO shuffles."""
+
+
 class ImplicitShaping(RewardTransform):
     """PPO trains on r_φ with discount γ_φ; φ ascends the implicit meta-gradient of the primary return."""
+
+    primary_value_head = True
 
     def __init__(self, context: TransformContext, config: ImplicitShapingConfig) -> None:
         super().__init__(context)
@@ -118,19 +161,24 @@ class ImplicitShaping(RewardTransform):
             hidden_sizes=config.reward_hidden_sizes,
             mode=config.mode,
             learn_helper_weights=config.learn_helper_weights and self.num_helpers > 0,
+            state_dependent_weights=config.state_dependent_weights,
             learn_bonus=config.learn_bonus or intrinsic,
             learn_gamma=config.learn_gamma,
             task_gamma=context.gamma,
         ).to(context.device)
         self.phi = [p for p in self.reward_model.parameters() if p.requires_grad]
+        # One Adam, two step sizes: z̄ (one number per helper, what the verdict reads) moves at its own rate;
+        # the networks (δ, g of f, ω of γ_φ) at outer_learning_rate.
+        base = self.reward_model.helper_weight_base
+        groups = [{"params": [p for p in self.phi if p is not base]}]
+        if base is not None:
+            groups.append({"params": [base], "lr": config.helper_weight_learning_rate})
         self.optimizer = (
-            torch.optim.Adam(self.phi, lr=config.outer_learning_rate) if self.phi else None
+            torch.optim.Adam([g for g in groups if g["params"]], lr=config.outer_learning_rate)
+            if self.phi
+            else None
         )
-        self.primary_critic = PrimaryCritic(
-            context,
-            learning_rate=config.primary_critic_learning_rate,
-            fit_steps=config.primary_critic_steps,
-        )
+        self.primary_critic = PrimaryCritic(context)
         self.solve = implicit.make_linear_solver(
             "identity"
             if config.solver == "identity"
@@ -143,7 +191,11 @@ class ImplicitShaping(RewardTransform):
             neumann_terms=config.neumann_terms,
             identity_alpha=config.identity_alpha,
         )
+        self.partition_generator = torch.Generator().manual_seed(context.seed + 1_000_003)
+        self.primary_magnitude = RunningMeanStd(())
         self.iterations = 0
+        self.pending: InnerProblem | None = None
+        self.targets: PrimaryTargets | None = None
 
     # -- what PPO sees ------------------------------------------------------------------------------------------
 
@@ -157,62 +209,172 @@ class ImplicitShaping(RewardTransform):
         return batch.helper_rewards if self.num_helpers else None
 
     def training_rewards(self, batch: ShapingBatch) -> torch.Tensor:
-        """r_φ = r_p + Σ_i z_φ,i r_h,i + f_φ (Eq. 4), as a constant for PPO."""
+        """r_φ = r_p + Σ_i z_φ,i r_h,i + f_φ (Eq. 4), as a constant for PPO.
+
+        δ of z_φ is centred by the stored mean, which ``before_policy_update`` set from this very batch (so
+        the mean of z over the batch is z̄); a rollout outside training uses the centre the run trained with.
+        """
         return self.reward_model.shaped_reward(
-            batch.primary_rewards, self._helpers(batch), batch.obs, self._reward_action(batch)
+            batch.primary_rewards,
+            self._helpers(batch),
+            batch.obs,
+            self._reward_action(batch),
+            centre="stored",
         )
 
     def discount(self) -> float:
         return float(self.reward_model.learned_gamma().detach())
 
-    # -- the outer step -----------------------------------------------------------------------------------------
+    def normalisation_rewards(
+        self, batch: ShapingBatch, training_rewards: torch.Tensor
+    ) -> torch.Tensor:
+        """r_φ (PPO's own choice), or r_p alone with ``reward_normalisation="primary"``."""
+        if self.config.reward_normalisation == "primary":
+            return batch.primary_rewards
+        return training_rewards
+
+    def primary_returns(self, batch: ShapingBatch) -> torch.Tensor | None:
+        """The primary λ-returns of the batch, the targets of V_p (computed in ``before_policy_update``)."""
+        if self.targets is None:
+            self.targets = self.primary_critic.targets(batch)
+        return self.targets.returns
+
+    # -- the loop's hooks ---------------------------------------------------------------------------------------
+
+    def before_policy_update(self, *, batch: ShapingBatch, agent: ActorCritic) -> dict[str, float]:
+        """The batch the updated policy collected: the outer step of the previous update measures g_p on it."""
+        self.primary_magnitude.update(batch.primary_rewards.abs().double().cpu().numpy().ravel())
+        bound = self.config.bonus_bound * float(self.primary_magnitude.mean)
+        self.reward_model.set_bonus_bound(max(bound, 1e-8))
+        self.targets = self.primary_critic.targets(batch)
+        stats: dict[str, float] = {}
+        if self.pending is not None:
+            stats = self._outer_update(self.pending, outer=batch, agent=agent)
+            self.pending = None
+        self.reward_model.store_helper_weight_centre(batch.obs, self._reward_action(batch))
+        return stats
 
     def after_policy_update(
         self, *, batch: ShapingBatch, agent: ActorCritic, reward_scale: float
     ) -> dict[str, float]:
+        """Log z and f on the batch; queue (or, with ``same``, take) the outer step of this update."""
         self.iterations += 1
+        if (
+            self.targets is None
+        ):  # the loop always calls before_policy_update; direct callers may not
+            self.targets = self.primary_critic.targets(batch)
         stats = self._reward_statistics(batch)
-        primary_advantages, primary_returns = self.primary_critic.advantages(batch)
         if self.optimizer is not None and self.iterations % self.config.outer_every == 0:
-            stats |= self._outer_step(batch, agent, reward_scale, primary_advantages)
-        self.primary_critic.fit(batch.obs.flatten(0, 1), primary_returns.flatten())
+            inner = InnerProblem(
+                batch=batch,
+                reward_scale=reward_scale,
+                order=torch.randperm(
+                    batch.obs.shape[0] * batch.obs.shape[1], generator=self.partition_generator
+                ),
+            )
+            if self.config.outer_gradient_batch == "same":
+                stats |= self._outer_update(inner, outer=batch, agent=agent)
+            else:
+                self.pending = inner
+        stats |= self.targets.explained_variance()
+        self.targets = None
         return stats
 
-    def _outer_step(
-        self,
-        batch: ShapingBatch,
-        agent: ActorCritic,
-        reward_scale: float,
-        primary_advantages: torch.Tensor,
-    ) -> dict[str, float]:
-        assert self.optimizer is not None
-        config, context = self.config, self.context
-        theta = agent.policy_parameters()
-        obs, actions = batch.obs.flatten(0, 1), batch.actions.flatten(0, 1)
+    # -- the outer step -----------------------------------------------------------------------------------------
 
-        # 1. g_p at the updated θ, reusing the batch with truncated importance weights (Remark 1).
-        log_prob, entropy = agent.log_prob_entropy(obs, actions)
+    def _outer_update(
+        self, inner: InnerProblem, *, outer: ShapingBatch, agent: ActorCritic
+    ) -> dict[str, float]:
+        """``outer_steps`` ascent steps on φ for the update that produced the current θ from ``inner``."""
+        assert self.targets is not None
+        config = self.config
+        theta = agent.policy_parameters()
+
+        # 1. g_p at the current θ. On the next batch the policy is on-policy (w = 1 in value, ∇w = ∇ log π).
+        outer_log_prob, _ = agent.log_prob_entropy(
+            outer.obs.flatten(0, 1), outer.actions.flatten(0, 1)
+        )
         weights = estimators.importance_weights(
-            log_prob=log_prob,
-            old_log_prob=batch.log_probs.flatten(),
+            log_prob=outer_log_prob,
+            old_log_prob=outer.log_probs.flatten(),
             max_weight=config.max_importance_weight,
         )
-        primary = estimators.standardised_advantages(primary_advantages.flatten())
+        primary = estimators.standardised_advantages(self.targets.advantages.flatten())
         g_p = implicit.flatten_tensors(
             torch.autograd.grad(
-                estimators.primary_surrogate(weights=weights, primary_advantages=primary),
-                theta,
-                retain_graph=True,
+                estimators.primary_surrogate(weights=weights, primary_advantages=primary), theta
             )
         )
 
-        # 2. The inner surrogate L(θ, φ) with A_φ from in-graph GAE on r_φ and γ_φ (not normalised).
-        shaped = self.reward_model.shaped_reward(
-            batch.primary_rewards, self._helpers(batch), batch.obs, self._reward_action(batch)
+        # 2. The inner problem at the current θ: the batch PPO fitted, its log-probs and curvature operator.
+        obs = inner.batch.obs.flatten(0, 1)
+        log_prob, entropy = agent.log_prob_entropy(obs, inner.batch.actions.flatten(0, 1))
+        fisher = (
+            implicit.fisher_matvec(agent.kl_from_detached(obs), theta, eta=config.fisher_eta)
+            if config.solver == "fisher"
+            else None
         )
-        # The same scaling and clipping PPO applied, so A_φ is the advantage PPO really optimised.
-        shaped_advantages = estimators.shaped_advantages(
-            shaped_rewards=(shaped * reward_scale).clamp(-context.reward_clip, context.reward_clip),
+        stats: dict[str, float] = {}
+        for _ in range(config.outer_steps):
+            inner_objective = self._inner_objective(inner, log_prob=log_prob, entropy=entropy)
+            inner_gradients = implicit.gradient_with_graph(inner_objective, theta)
+            matvec = (
+                fisher
+                if fisher is not None
+                else implicit.negated_hessian_matvec(inner_gradients, theta)
+            )
+            regulariser = self.reward_model.regulariser(
+                inner.batch.obs,
+                self._reward_action(inner.batch),
+                gamma_penalty=config.gamma_penalty,
+                bonus_penalty=config.bonus_penalty,
+                state_dependence_penalty=config.state_dependence_penalty,
+            )
+            direct = (
+                torch.autograd.grad(
+                    regulariser, self.phi, allow_unused=True, materialize_grads=True
+                )
+                if regulariser.requires_grad
+                else None
+            )
+            # 3-4. u = A⁻¹ g_p, then uᵀB plus the regulariser's direct gradient.
+            result = implicit.implicit_gradient(
+                outer_gradient=g_p,
+                matvec=matvec,
+                mixed_vjp=implicit.hessian_phi_theta_vjp(inner_gradients, self.phi),
+                solve=self.solve,
+                direct_gradients=direct,
+                compare_with_identity=config.solver != "identity",
+            )
+            stats = self._ascend(result, regulariser)
+        return stats
+
+    def _inner_objective(
+        self, inner: InnerProblem, *, log_prob: torch.Tensor, entropy: torch.Tensor
+    ) -> torch.Tensor:
+        """L(θ, φ): the objective of PPO's update on ``inner`` as a function of φ (and θ)."""
+        context, batch = self.context, inner.batch
+        # δ of z_φ centred over the batch inside the graph: no uniform change of z leaks into δ.
+        shaped = self.reward_model.shaped_reward(
+            batch.primary_rewards,
+            self._helpers(batch),
+            batch.obs,
+            self._reward_action(batch),
+            centre="batch",
+        )
+        if self.config.outer_surrogate == "raw" or self.config.reward_normalisation == "primary":
+            # The scale does not depend on φ (raw: by assumption; primary: it is measured on r_p).
+            rewards = (shaped * inner.reward_scale).clamp(-context.reward_clip, context.reward_clip)
+        else:
+            rewards = estimators.scale_following_rewards(
+                shaped,
+                reward_scale=inner.reward_scale,
+                episode_ended=batch.episode_ended,
+                gamma=context.gamma,
+                reward_clip=context.reward_clip,
+            )
+        advantages = estimators.shaped_advantages(
+            shaped_rewards=rewards,
             values=batch.values,
             next_values=batch.next_values,
             terminated=batch.terminated,
@@ -220,66 +382,86 @@ class ImplicitShaping(RewardTransform):
             learned_gamma=self.reward_model.learned_gamma(),
             gae_lambda=context.gae_lambda,
         ).flatten()
-        inner = estimators.inner_surrogate(
-            weights=weights,
-            shaped_advantages=shaped_advantages,
+        old_log_prob = batch.log_probs.flatten()
+        if self.config.outer_surrogate == "raw":
+            weights = estimators.importance_weights(
+                log_prob=log_prob,
+                old_log_prob=old_log_prob,
+                max_weight=self.config.max_importance_weight,
+            )
+            return estimators.inner_surrogate(
+                weights=weights,
+                shaped_advantages=advantages,
+                entropy=entropy,
+                entropy_coef=context.ent_coef,
+            )
+        if context.ppo.normalize_advantages:
+            advantages = estimators.minibatch_standardised(
+                advantages, order=inner.order, minibatch_size=context.ppo.minibatch_size
+            )
+        return estimators.clipped_inner_surrogate(
+            log_prob=log_prob,
+            old_log_prob=old_log_prob,
+            advantages=advantages,
+            clip_coef=context.ppo.clip_coef,
             entropy=entropy,
             entropy_coef=context.ent_coef,
         )
-        inner_gradients = implicit.gradient_with_graph(inner, theta)
 
-        # 3-4. u = A⁻¹ g_p, then uᵀB and the regulariser's direct gradient.
-        if config.solver == "fisher":
-            matvec = implicit.fisher_matvec(
-                agent.kl_from_detached(obs), theta, eta=config.fisher_eta
-            )
-        else:
-            matvec = implicit.negated_hessian_matvec(inner_gradients, theta)
-        regulariser = self.reward_model.regulariser(
-            batch.obs,
-            self._reward_action(batch),
-            gamma_penalty=config.gamma_penalty,
-            bonus_penalty=config.bonus_penalty,
-        )
-        direct = (
-            torch.autograd.grad(regulariser, self.phi, allow_unused=True, materialize_grads=True)
-            if regulariser.requires_grad
-            else None
-        )
-        result = implicit.implicit_gradient(
-            outer_gradient=g_p,
-            matvec=matvec,
-            mixed_vjp=implicit.hessian_phi_theta_vjp(inner_gradients, self.phi),
-            solve=self.solve,
-            direct_gradients=direct,
-            compare_with_identity=config.solver != "identity",
-        )
+    def _ascend(
+        self, result: implicit.ImplicitGradient, regulariser: torch.Tensor
+    ) -> dict[str, float]:
+        """Clip the meta-gradient's norm and take one Adam ascent step on φ; the step's metrics.
+
+        The evidence per helper, dJ/dz̄_i before clipping, is logged as ``shaping/helper_weight_gradient/<name>``.
+        """
+        assert self.optimizer is not None
+        norm = result.stats["meta_gradient_norm"]
+        limit = self.config.outer_max_grad_norm
+        factor = limit / norm if limit > 0 and norm > limit else 1.0
+        stats: dict[str, float] = {}
         self.optimizer.zero_grad(set_to_none=True)
         for param, ascent in zip(self.phi, result.phi_gradients, strict=True):
-            param.grad = -ascent  # Adam minimises; the meta-gradient is an ascent direction.
+            if param is self.reward_model.helper_weight_base:
+                stats |= {
+                    helper_metric_key("shaping/helper_weight_gradient", name): float(value)
+                    for name, value in zip(self.context.helper_names, ascent, strict=True)
+                }
+            param.grad = (
+                -factor * ascent
+            )  # Adam minimises; the meta-gradient is an ascent direction.
         self.optimizer.step()
-        stats = {
-            "shaping/implicit_grad_norm": result.stats["u_norm"],
+        stats |= {
+            "shaping/implicit_grad_norm": norm,
+            "shaping/implicit_grad_clipped": float(factor < 1.0),
+            "shaping/u_norm": result.stats["u_norm"],
+            "shaping/outer_gradient_norm": result.stats["outer_gradient_norm"],
             "shaping/solver_iterations": result.stats["iterations"],
             "shaping/negative_curvature": result.stats["negative_curvature"],
-            "shaping/meta_gradient_cosine": result.stats.get("cosine_to_identity", 1.0),
             "shaping/regulariser": float(regulariser.detach()),
         }
+        if "cosine_to_identity" in result.stats:
+            stats["shaping/meta_gradient_cosine"] = result.stats["cosine_to_identity"]
         if "relative_residual" in result.stats:
             stats["shaping/solver_residual"] = result.stats["relative_residual"]
         return stats
 
+    # -- reporting and checkpoints ------------------------------------------------------------------------------
+
     def _reward_statistics(self, batch: ShapingBatch) -> dict[str, float]:
-        """z_φ per helper over the batch (mean, p10, p90, fraction < 0), f_φ mean and std, γ_φ."""
+        """z_φ per helper over the batch (mean, std, p10, p90, fraction < 0), f_φ mean, std and bound, γ_φ."""
         stats = {"shaping/learned_gamma": self.discount()}
         with torch.no_grad():
             if self.num_helpers:
-                weights = self.reward_model.helper_weights(batch.obs, self._reward_action(batch))
+                weights = self.reward_model.helper_weights(
+                    batch.obs, self._reward_action(batch), centre="stored"
+                )
                 stats |= helper_weight_statistics(weights, self.context.helper_names)
             if self.reward_model.learns_bonus:
                 stats |= bonus_reward_statistics(
                     self.reward_model.bonus(batch.obs, self._reward_action(batch))
                 )
+                stats["shaping/bonus_bound"] = float(self.reward_model.bonus_bound)
         return stats
 
     def reward_terms(self, batch: ShapingBatch) -> dict[str, torch.Tensor]:
@@ -287,17 +469,25 @@ class ImplicitShaping(RewardTransform):
             action = self._reward_action(batch)
             terms = {"bonus": self.reward_model.bonus(batch.obs, action)}
             if self.num_helpers:
-                terms["helper_weight"] = self.reward_model.helper_weights(batch.obs, action)
+                terms["helper_weight"] = self.reward_model.helper_weights(
+                    batch.obs, action, centre="stored"
+                )
         return terms
 
     def state_dict(self) -> dict[str, Any]:
         return {
             "reward_model": self.reward_model.state_dict(),
-            "primary_critic": self.primary_critic.state_dict(),
             "helper_names": list(self.context.helper_names),
             "mode": self.config.mode,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.reward_model.load_state_dict(state["reward_model"])
-        self.primary_critic.load_state_dict(state["primary_critic"])
+        model_state = dict(state["reward_model"])
+        # Checkpoints from before f_φ was bounded hold no bound: their f is the unbounded network output.
+        if self.reward_model.learns_bonus:
+            model_state.setdefault("bonus_bound", torch.tensor(math.inf))
+        # Checkpoints from before z_φ = z̄ + δ − mean δ: their z was the network output itself.
+        if self.reward_model.learns_helper_weights and "helper_weight_base" not in model_state:
+            model_state["helper_weight_base"] = torch.zeros(self.num_helpers)
+            model_state["helper_weight_centre"] = torch.zeros(self.num_helpers)
+        self.reward_model.load_state_dict(model_state)

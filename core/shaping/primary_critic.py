@@ -1,64 +1,66 @@
 """V_p, the primary-return critic of the meta-learners: the outer objective's advantages under the TASK discount.
 
-Never the learned gamma_phi: that biases the meta-gradient toward myopic policies (method.md Sec. 1).
+Never the learned γ_φ: that biases the meta-gradient toward myopic policies (Bonnet et al. 2022; docs/method.md).
+V_p is the second value head of the agent's critic (``ActorCritic(value_heads=2)``), trained by PPO's own
+minibatch steps with the same loss, clip, weight and learning-rate schedule as PPO's critic: a critic that lagged
+PPO's would hand the outer step advantages of lower quality than the ones the inner step used. This module turns
+the head's values into the advantages and regression targets of one batch.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import NamedTuple
 
 import torch
 
-from core.rl.networks import mlp
 from core.rl.normalization import ReturnScaler
+from core.rl.ppo import explained_variance
 from core.rl.returns import gae_advantages
 from core.rl.transform import ShapingBatch, TransformContext
 
 
-class PrimaryCritic:
-    """V_p(s) fitted to the primary λ-returns; r_p is scaled by the running std of its own discounted return so the
-    critic regresses targets of order 1 (the advantages are standardised by their users anyway)."""
+class PrimaryTargets(NamedTuple):
+    """GAE of one batch on the primary reward, all ``[T, N]`` and detached."""
 
-    def __init__(self, context: TransformContext, *, learning_rate: float, fit_steps: int) -> None:
+    advantages: torch.Tensor
+    """A_p = GAE(r_p, V_p; task γ, λ), r_p scaled by the running std of its own discounted return."""
+    returns: torch.Tensor
+    """λ-returns A_p + V_p(s): the regression targets of the V_p head."""
+    values: torch.Tensor
+    """V_p(s_t) when the batch was collected."""
+
+    def explained_variance(self) -> dict[str, float]:
+        """``shaping/primary_explained_variance`` of V_p on this batch (SB3's diagnostic), if defined."""
+        explained = explained_variance(self.values.flatten(), self.returns.flatten())
+        return {} if explained != explained else {"shaping/primary_explained_variance": explained}
+
+
+class PrimaryCritic:
+    """Primary advantages and targets from the V_p head; r_p scaled as PPO scales its own training reward."""
+
+    def __init__(self, context: TransformContext) -> None:
         self.context = context
-        self.fit_steps = fit_steps
-        self.network = mlp(context.env.obs_dim, (64, 64), 1, activation="tanh", out_gain=1.0).to(
-            context.device
-        )
-        self.optimizer = torch.optim.Adam(self.network.parameters(), lr=learning_rate, eps=1e-5)
+        # r_p is scaled by the running std of its own discounted return, so V_p regresses targets of order 1.
         self.scaler = ReturnScaler(context.num_envs, enabled=True, gamma=context.gamma)
 
-    def advantages(self, batch: ShapingBatch) -> tuple[torch.Tensor, torch.Tensor]:
-        """A_p = GAE(r_p, V_p; task γ, λ) and the λ-returns, both ``[T, N]`` and detached."""
+    def targets(self, batch: ShapingBatch) -> PrimaryTargets:
+        """A_p, the λ-returns and V_p(s) of a batch. Call once per batch: it folds r_p into the scaler."""
+        if batch.primary_values is None or batch.primary_next_values is None:
+            raise ValueError(
+                "the batch carries no primary values: build the agent with value_heads=2"
+            )
         scale = self.scaler.observe(
             batch.primary_rewards.double().cpu().numpy(), batch.episode_ended.cpu().numpy()
         )
+        values = batch.primary_values.detach()
         with torch.no_grad():
-            values = self.network(batch.obs).squeeze(-1)
-            next_values = self.network(batch.next_obs).squeeze(-1)
             advantages = gae_advantages(
                 rewards=batch.primary_rewards * scale,
                 values=values,
-                next_values=next_values,
+                next_values=batch.primary_next_values.detach(),
                 terminated=batch.terminated,
                 episode_ended=batch.episode_ended,
                 gamma=self.context.gamma,
                 gae_lambda=self.context.gae_lambda,
             )
-        return advantages, advantages + values
-
-    def fit(self, obs: torch.Tensor, returns: torch.Tensor) -> float:
-        """``fit_steps`` full-batch Adam steps on ½ mean (V_p(s) − R)²; returns the last loss."""
-        loss = torch.zeros(())
-        for _ in range(self.fit_steps):
-            loss = 0.5 * (self.network(obs).squeeze(-1) - returns).pow(2).mean()
-            self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.optimizer.step()
-        return float(loss.detach())
-
-    def state_dict(self) -> dict[str, Any]:
-        return self.network.state_dict()
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.network.load_state_dict(state)
+        return PrimaryTargets(advantages=advantages, returns=advantages + values, values=values)

@@ -2,7 +2,7 @@
 // any config keys with seeds collapsed (a sweep: by its axes), draw each group's mean +- standard error, and
 // tabulate final value and area under the curve per group and per run.
 
-import { cancelSweep, getRun, getRunMetrics, getSweep, listRuns, listSweeps } from "../api.js";
+import { cancelSweep, getHelperWeights, getRun, getRunMetrics, getSweep, listRuns, listSweeps } from "../api.js";
 import { getDefaultsByMethod } from "../catalog.js";
 import { LineChart, PALETTE, withAlpha } from "../charts.js";
 import { field, h, setChildren } from "../dom.js";
@@ -16,6 +16,7 @@ import {
   groupRuns,
   meanAndStandardError,
   normalizedAreaUnderCurve,
+  seedAgreement,
   unionSorted,
 } from "../stats.js";
 import { statusBadge } from "./runs.js";
@@ -35,6 +36,7 @@ const METRICS = [
   ["time/steps_per_second", "Steps per second"],
 ];
 const FINAL_POINTS = 10;
+const VERDICT_REFRESH_MS = 10000;
 
 export async function mount(root, { query, navigate }) {
   document.title = "Compare · RewardLab";
@@ -124,7 +126,31 @@ class ComparePage {
     this.loaded = false;
     this.destroyed = false;
     this.frame = null;
+    this.verdicts = new Map(); // run id -> {byHelper: Map(name -> verdict), bands}
+    this.verdictTimer = null;
     this.unsubscribe = events.subscribe((event) => this.onEvent(event));
+  }
+
+  /** Every run's helper verdicts (GET /api/runs/{id}/helper-weights), for the per-group verdict table. */
+  async loadVerdicts() {
+    const withHelpers = this.runs.filter((run) => run.helpers.length);
+    const results = await Promise.all(withHelpers.map((run) => getHelperWeights(run.id).catch(() => null)));
+    if (this.destroyed) return;
+    withHelpers.forEach((run, i) => {
+      const result = results[i];
+      if (!result || !result.learns_helper_weights) return;
+      const byHelper = new Map(result.helpers.filter((x) => x.verdict).map((x) => [x.name, x.verdict]));
+      this.verdicts.set(run.id, { byHelper, bands: result.bands });
+    });
+    this.scheduleRedraw();
+  }
+
+  scheduleVerdicts() {
+    if (this.verdictTimer !== null) return;
+    this.verdictTimer = setTimeout(() => {
+      this.verdictTimer = null;
+      this.loadVerdicts();
+    }, VERDICT_REFRESH_MS);
   }
 
   async loadRuns() {
@@ -163,7 +189,7 @@ class ComparePage {
         ? this.sweep.axes.filter((a) => a.name !== "seed" && a.values.length > 1).map((a) => a.name)
         : differingKeys(this.runs, this.candidateKeys, this.defaults);
     this.render();
-    await this.loadMetric();
+    await Promise.all([this.loadMetric(), this.loadVerdicts()]);
     this.loaded = true;
   }
 
@@ -226,6 +252,7 @@ class ComparePage {
     this.chartTitle = h("h2", { class: "card-title" });
     this.summaryHost = h("div", { class: "table-scroll" });
     this.runsHost = h("div", { class: "table-scroll" });
+    this.verdictHost = h("div", { class: "table-scroll", dataset: { slot: "verdicts" } });
     this.sweepHost = h("div", { class: "sweep-status", dataset: { sweep: this.sweepId ?? "" } });
     this.cancelSweepButton = h("button", { type: "button", class: "btn btn-danger", onclick: () => this.cancelSweep() }, "Cancel sweep");
     const title = this.sweep ? `Sweep ${this.sweep.id}: ${this.sweep.name}` : "Compare";
@@ -255,6 +282,12 @@ class ComparePage {
         chartBody,
       ),
       h("section", { class: "card" }, h("h2", { class: "card-title" }, "Summary by group"), this.summaryHost),
+      h(
+        "section",
+        { class: "card", "aria-label": "Helper verdicts", hidden: !this.runs.some((run) => run.helpers.length) },
+        h("h2", { class: "card-title" }, "Helper verdicts"),
+        this.verdictHost,
+      ),
       h("section", { class: "card" }, h("h2", { class: "card-title" }, "Runs"), this.runsHost),
     );
     this.chart = new LineChart(chartBody, { height: 320, ariaLabel: "Runs compared against env steps", emptyText: "No points yet" });
@@ -321,9 +354,11 @@ class ComparePage {
         s.values.push(data.values[this.metric]);
       }
       run.env_steps = data.env_steps;
+      this.scheduleVerdicts();
       this.scheduleRedraw();
     } else if (event.kind === "status") {
       run.status = data.status;
+      if (data.status !== "running" && data.status !== "queued") this.loadVerdicts();
       this.scheduleRedraw();
     }
   }
@@ -370,6 +405,7 @@ class ComparePage {
     });
     this.drawChart(lines);
     this.renderSummary(summaries);
+    this.renderVerdicts(groups);
     this.renderRuns(perRun);
     this.renderSweepStatus();
   }
@@ -449,6 +485,43 @@ class ComparePage {
     );
   }
 
+  /** Per group and helper: the consensus of its seeds (band of their mean z̄) and how many seeds agree. */
+  renderVerdicts(groups) {
+    const helperNames = [...new Set(this.runs.flatMap((r) => r.helpers.map((x) => x.name)))];
+    if (!helperNames.length) return;
+    const rule = [...this.verdicts.values()][0]?.bands;
+    const cell = (group, name) => {
+      const verdicts = group.runs.map((run) => this.verdicts.get(run.id)?.byHelper.get(name)).filter(Boolean);
+      const bands = group.runs.map((run) => this.verdicts.get(run.id)?.bands).find(Boolean);
+      const agreement = bands ? seedAgreement(verdicts, bands) : null;
+      if (!agreement) return h("td", { class: "muted" }, "–");
+      const weight = (value) => value.toFixed(2).replace("-", "−");
+      const spread = agreement.seeds > 1 ? ` ± ${agreement.standardError.toFixed(2)}` : "";
+      return h(
+        "td",
+        { class: "verdict-cell", dataset: { verdict: agreement.verdict } },
+        h("span", { class: `verdict-badge verdict-badge-${agreement.verdict}` }, agreement.verdict),
+        ` ${agreement.agreeing}/${agreement.seeds} seeds`,
+        h("span", { class: "muted small" }, ` · z̄ ${weight(agreement.weight)}${spread}`),
+      );
+    };
+    setChildren(
+      this.verdictHost,
+      h(
+        "table",
+        { class: "data-table verdict-table" },
+        h("thead", {}, h("tr", {}, h("th", { scope: "col" }, "Group"), helperNames.map((name) => h("th", { scope: "col" }, name)))),
+        h("tbody", {}, groups.map((group, g) => h("tr", {}, h("td", {}, h("span", { class: "legend-swatch", style: { background: PALETTE[g % PALETTE.length] } }), " ", group.label), helperNames.map((name) => cell(group, name))))),
+      ),
+      h(
+        "p",
+        { class: "muted small" },
+        rule ? `Each seed's verdict reads its mean z over the last ${Math.round(rule.window_fraction * 100)} % of its outer steps: keep at z̄ ≥ ${rule.keep_at_least}, flip at z̄ ≤ ${String(rule.flip_at_most).replace("-", "−")}, fade in between. ` : "",
+        "The group's verdict is the band of its seeds' mean z̄ (± standard error); the count says how many seeds agree. Methods that do not learn helper weights show –.",
+      ),
+    );
+  }
+
   renderRuns(perRun) {
     setChildren(
       this.runsHost,
@@ -489,6 +562,7 @@ class ComparePage {
   destroy() {
     this.destroyed = true;
     this.unsubscribe();
+    clearTimeout(this.verdictTimer);
     if (this.frame !== null) cancelAnimationFrame(this.frame);
     if (this.chart) this.chart.destroy();
   }

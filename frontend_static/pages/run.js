@@ -8,6 +8,7 @@ import {
   createRollout,
   deleteRun,
   getRollout,
+  getHelperWeights,
   getRun,
   getRunMetrics,
   rolloutUrls,
@@ -26,6 +27,12 @@ const SMOOTHING_KEY = "rewardlab.smoothing";
 const ACTIVE = new Set(["queued", "running"]);
 const PRIMARY = "rollout/episode_return";
 const ROLLOUT_POLL_MS = 250;
+const VERDICT_REFRESH_MS = 5000;
+const VERDICT_WORDS = {
+  keep: "Keep: the learner uses it at least at half its written weight",
+  fade: "Fade: the learner has turned it (nearly) off",
+  flip: "Flip: the learner reverses it: it hurts the primary return as written",
+};
 const VIEWER_LABEL = "Open 3D view";
 
 export async function mount(root, { params, navigate }) {
@@ -55,6 +62,7 @@ function chartSpecs(helperNames) {
   helperNames.forEach((name, i) => {
     specs.push({
       id: `helper-${name}`,
+      helper: name,
       title: `Helper weight z: ${name}`,
       subtitle: "Mean over states, 10-90 % band; dashed: fraction of states where z < 0 (flipped), right axis",
       rightScale: { min: 0, max: 1 },
@@ -149,6 +157,9 @@ class RunPage {
     this.frame = null;
     this.destroyed = false;
     this.smoothing = readSmoothing();
+    this.verdictHosts = new Map();
+    this.verdictTimer = null;
+    this.verdictFetchedAt = 0;
     this.unsubscribe = events.subscribe((event) => this.onEvent(event));
   }
 
@@ -182,6 +193,7 @@ class RunPage {
     this.loaded = true;
     for (const event of this.buffer.splice(0)) this.onEvent(event);
     this.redraw();
+    this.refreshVerdicts();
   }
 
   ingestMetrics(metrics) {
@@ -254,10 +266,12 @@ class RunPage {
     this.specs = chartSpecs(run.helpers.map((x) => x.name));
     for (const spec of this.specs) {
       const body = h("div", { class: "chart-body" });
+      const verdictHost = spec.helper ? h("div", { class: "verdict-host", dataset: { verdict: spec.helper }, role: "status" }) : null;
+      if (verdictHost) this.verdictHosts.set(spec.helper, verdictHost);
       const card = h(
         "section",
         { class: `card chart-card${spec.wide ? " wide" : ""}`, "aria-label": spec.title, dataset: { chart: spec.id }, hidden: !spec.always },
-        h("header", { class: "chart-header" }, h("h2", { class: "card-title" }, spec.title), spec.subtitle ? h("p", { class: "chart-subtitle" }, spec.subtitle) : null),
+        h("header", { class: "chart-header" }, h("h2", { class: "card-title" }, spec.title), spec.subtitle ? h("p", { class: "chart-subtitle" }, spec.subtitle) : null, verdictHost),
         body,
       );
       this.chartGrid.append(card);
@@ -460,6 +474,7 @@ class RunPage {
           this.push("episode/length", episode.env_steps, episode.length);
         }
         this.loadedUpTo = data.env_steps;
+        this.scheduleVerdicts();
         Object.assign(this.run, {
           env_steps: data.env_steps,
           iteration: data.iteration,
@@ -479,6 +494,7 @@ class RunPage {
         this.run.error = data.error;
         this.renderStatus();
         if (!ACTIVE.has(data.status) || data.status === "running") this.refreshRunSoon();
+        if (!ACTIVE.has(data.status)) this.refreshVerdicts();
         break;
       case "updated":
         this.run.tags = data.tags;
@@ -492,6 +508,34 @@ class RunPage {
         break;
       default:
         break;
+    }
+  }
+
+  // --- verdicts -------------------------------------------------------------------------------------------
+
+  /** Refetch the verdicts at most every VERDICT_REFRESH_MS while metrics arrive. */
+  scheduleVerdicts() {
+    if (!this.verdictHosts.size || this.verdictTimer !== null) return;
+    const wait = Math.max(0, this.verdictFetchedAt + VERDICT_REFRESH_MS - Date.now());
+    this.verdictTimer = setTimeout(() => {
+      this.verdictTimer = null;
+      this.refreshVerdicts();
+    }, wait);
+  }
+
+  async refreshVerdicts() {
+    if (!this.verdictHosts.size || this.destroyed) return;
+    this.verdictFetchedAt = Date.now();
+    let weights;
+    try {
+      weights = await getHelperWeights(this.runId);
+    } catch {
+      return; // the next metrics event tries again
+    }
+    if (this.destroyed) return;
+    for (const helper of weights.helpers) {
+      const host = this.verdictHosts.get(helper.name);
+      if (host) setChildren(host, verdictLine(helper.verdict, weights));
     }
   }
 
@@ -672,10 +716,32 @@ class RunPage {
     this.destroyed = true;
     this.unsubscribe();
     clearTimeout(this.refreshTimer);
+    clearTimeout(this.verdictTimer);
     if (this.frame !== null) cancelAnimationFrame(this.frame);
     for (const { chart } of this.charts.values()) chart.destroy();
     if (this.deleteDialog?.open) this.deleteDialog.close();
   }
+}
+
+/** "FLIP z̄ −0.82 [−0.95, −0.70] · 97% confident · last 12 outer steps", provisional while the run trains. */
+function verdictLine(verdict, { final, learns_helper_weights: learns }) {
+  if (!verdict) {
+    const text = learns ? "A verdict after the first outer steps." : "No verdict: this method does not learn helper weights.";
+    return h("p", { class: "verdict verdict-none muted small" }, text);
+  }
+  const [low, high] = verdict.interval;
+  const weight = (value) => value.toFixed(2).replace("-", "−");
+  return h(
+    "p",
+    { class: `verdict verdict-${verdict.verdict}`, title: VERDICT_WORDS[verdict.verdict] },
+    h("span", { class: `verdict-badge verdict-badge-${verdict.verdict}` }, verdict.verdict),
+    h("span", { class: "verdict-weight" }, ` z̄ ${weight(verdict.weight)} [${weight(low)}, ${weight(high)}]`),
+    h(
+      "span",
+      { class: "muted small" },
+      ` · ${Math.round(verdict.confidence * 100)}% confident · last ${verdict.iterations} outer step${verdict.iterations === 1 ? "" : "s"}${final ? "" : " · provisional"}`,
+    ),
+  );
 }
 
 function showValue(value) {

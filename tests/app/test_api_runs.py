@@ -407,6 +407,7 @@ def test_helper_weights_come_from_the_per_helper_keys(client, session_factory):
     def weights(name, mean):
         return {
             f"shaping/helper_weight_mean/{name}": mean,
+            f"shaping/helper_weight_std/{name}": 0.2,
             f"shaping/helper_weight_p10/{name}": mean - 0.1,
             f"shaping/helper_weight_p90/{name}": mean + 0.1,
             f"shaping/helper_weight_flipped_fraction/{name}": 0.0 if mean > 0 else 1.0,
@@ -420,25 +421,78 @@ def test_helper_weights_come_from_the_per_helper_keys(client, session_factory):
             (128, {**weights("upright", -0.5)}, ()),
         ],
     )
-    helpers = client.get(f"/api/runs/{run['id']}/helper-weights").json()["helpers"]
+    response = client.get(f"/api/runs/{run['id']}/helper-weights").json()
+    helpers = response["helpers"]
     assert [h["name"] for h in helpers] == ["upright", "noise"]
     upright, noise = helpers
+    verdict = upright.pop("verdict")
     assert upright == {
         "name": "upright",
         "steps": [64, 128],
         "mean": [1.0, -0.5],
+        "std": [0.2, 0.2],
         "p10": pytest.approx([0.9, -0.6]),
         "p90": pytest.approx([1.1, -0.4]),
         "flipped_fraction": [0.0, 1.0],
     }
+    # Two outer steps: the verdict reads the last quarter, rounded up to the last one (z = -0.5).
+    assert verdict["verdict"] == "flip"
+    assert verdict["weight"] == pytest.approx(-0.5)
+    assert verdict["iterations"] == 1
+    assert verdict["window_start_step"] == 128
+    assert 0.0 <= verdict["confidence"] <= 1.0
     assert noise["steps"] == [64] and noise["mean"] == [1.0]
+    assert noise["verdict"] is None  # one outer step: nothing to judge yet
+    assert response["bands"] == {
+        "keep_at_least": 0.5,
+        "flip_at_most": -0.25,
+        "window_fraction": 0.25,
+    }
+    assert response["final"] is False  # the run is queued
+    assert response["learns_helper_weights"] is (body["method"] in ("implicit", "bipars"))
+
+
+def test_the_verdict_reads_the_last_quarter_with_a_bootstrap_interval(client, session_factory):
+    run = client.post("/api/runs", json=run_body()).json()
+    points = []
+    for i in range(1, 41):
+        mean = 1.0 if i <= 30 else 0.1 * (-1) ** i  # kept, then faded to about 0
+        points.append(
+            (
+                2048 * i,
+                {
+                    "shaping/helper_weight_mean/upright": mean,
+                    "shaping/helper_weight_std/upright": 0.3,
+                },
+                (),
+            )
+        )
+    store_metrics(session_factory, run["id"], points)
+    (helper,) = client.get(f"/api/runs/{run['id']}/helper-weights").json()["helpers"]
+    verdict = helper["verdict"]
+    assert verdict["verdict"] == "fade"
+    assert verdict["iterations"] == 10
+    assert verdict["window_start_step"] == 2048 * 31
+    assert verdict["weight"] == pytest.approx(0.0, abs=1e-12)
+    low, high = verdict["interval"]
+    assert -0.1 < low < 0.0 < high < 0.1
+    assert verdict["confidence"] == 1.0
 
 
 def test_helper_weights_of_a_run_without_learned_weights_are_empty(client):
     run = client.post("/api/runs", json=run_body()).json()
     helpers = client.get(f"/api/runs/{run['id']}/helper-weights").json()["helpers"]
     assert helpers == [
-        {"name": "upright", "steps": [], "mean": [], "p10": [], "p90": [], "flipped_fraction": []}
+        {
+            "name": "upright",
+            "steps": [],
+            "mean": [],
+            "std": [],
+            "p10": [],
+            "p90": [],
+            "flipped_fraction": [],
+            "verdict": None,
+        }
     ]
 
 

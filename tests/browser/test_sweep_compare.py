@@ -3,9 +3,7 @@ grouped by its axes with seeds collapsed, lists it under Compare, and cancels a 
 
 from __future__ import annotations
 
-import json
 import re
-import urllib.request
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -22,15 +20,8 @@ TRAIN_TIMEOUT_MS = 60_000
 HARMFUL = [{"name": "harmful", "expression": "-0.1*(abs(theta)<0.05)"}]
 
 
-def post_sweep(url: str, **body: Any) -> dict[str, Any]:
-    request = urllib.request.Request(
-        url + "/api/sweeps",
-        data=json.dumps({"env": "CartPole-v1", "config": TINY_CONFIG, **body}).encode(),
-        headers={"Content-Type": "application/json"},
-        method="POST",
-    )
-    with urllib.request.urlopen(request, timeout=10) as response:
-        return json.loads(response.read())
+def post_sweep(server: LiveServer, **body: Any) -> dict[str, Any]:
+    return server.post_json("/api/sweeps", {"env": "CartPole-v1", "config": TINY_CONFIG, **body})
 
 
 def test_compare_opens_a_sweep_grouped_by_its_axes_and_cancels_one(
@@ -38,7 +29,7 @@ def test_compare_opens_a_sweep_grouped_by_its_axes_and_cancels_one(
 ) -> None:
     server = live_server  # the real service, two worker slots
     done = post_sweep(
-        server.url,
+        server,
         name="methods",
         total_steps=256,
         grid={"method": ["ppo", "naive"], "helpers": {"harmful": HARMFUL}, "seed": [1, 2]},
@@ -64,7 +55,7 @@ def test_compare_opens_a_sweep_grouped_by_its_axes_and_cancels_one(
     screenshot("sweep-compare")
 
     long = post_sweep(
-        server.url, name="long", method="ppo", total_steps=1_000_000, grid={"seed": [1, 2, 3]}
+        server, name="long", method="ppo", total_steps=1_000_000, grid={"seed": [1, 2, 3]}
     )
     page.goto(server.url + "/#/compare")
     sweeps = page.get_by_role("region", name="Sweeps")

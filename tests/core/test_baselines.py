@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -22,82 +21,10 @@ from core.baselines.dpba import (
 from core.baselines.lirpg import lookahead_extrinsic_loss, mixed_rewards
 from core.baselines.pbrs import DynamicPBRS, arrival_potentials
 from core.baselines.potentials import potential_based_shaping
-from core.envs.registry import describe_env
 from core.rl.networks import ActorCritic, mlp
-from core.rl.transform import ShapingBatch, TransformContext
 from core.shaping.learner import ImplicitShaping, ImplicitShapingConfig
-
-# -- shared builders -------------------------------------------------------------------------------------------
-
-
-def _context(
-    env_id: str = "CartPole-v1", num_envs: int = 1, gamma: float = 0.99
-) -> TransformContext:
-    return TransformContext(
-        env=describe_env(env_id),
-        helper_names=("h",),
-        gamma=gamma,
-        gae_lambda=0.95,
-        num_envs=num_envs,
-        reward_clip=10.0,
-        ent_coef=0.0,
-        total_steps=1000,
-        seed=0,
-        device=torch.device("cpu"),
-    )
-
-
-def _batch(
-    *,
-    steps: int,
-    envs: int,
-    agent: ActorCritic,
-    generator: torch.Generator,
-    helper: torch.Tensor | None = None,
-    terminated: torch.Tensor | None = None,
-    truncated: torch.Tensor | None = None,
-    episode_step: np.ndarray | None = None,
-    dtype: torch.dtype = torch.float32,
-) -> ShapingBatch:
-    """A synthetic CartPole-shaped batch; ``next_obs[t] == obs[t + 1]`` wherever the episode goes on."""
-    obs_all = torch.randn(steps + 1, envs, agent.obs_dim, generator=generator, dtype=dtype)
-    terminated = torch.zeros(steps, envs, dtype=dtype) if terminated is None else terminated
-    truncated = torch.zeros(steps, envs, dtype=dtype) if truncated is None else truncated
-    ended = ((terminated + truncated) > 0).to(dtype)
-    next_obs = obs_all[1:].clone()
-    final = torch.randn(steps, envs, agent.obs_dim, generator=generator, dtype=dtype)
-    next_obs = torch.where(ended.bool().unsqueeze(-1), final, next_obs)
-    obs = obs_all[:-1]
-    if agent.discrete:
-        actions = torch.randint(0, agent.action_dim, (steps, envs), generator=generator)
-        features = torch.eye(agent.action_dim, dtype=dtype)[actions]
-    else:
-        actions = torch.randn(steps, envs, agent.action_dim, generator=generator, dtype=dtype)
-        features = actions.clamp(-1, 1)
-    with torch.no_grad():
-        log_probs, _ = agent.log_prob_entropy(obs.flatten(0, 1), actions.flatten(0, 1))
-        values = agent.value(obs.flatten(0, 1)).reshape(steps, envs)
-        next_values = agent.value(next_obs.flatten(0, 1)).reshape(steps, envs)
-    if helper is None:
-        helper = torch.randn(steps, envs, 1, generator=generator, dtype=dtype)
-    rollout = SimpleNamespace(
-        episode_step=episode_step if episode_step is not None else np.zeros((steps, envs), np.int64)
-    )
-    return ShapingBatch(
-        rollout=rollout,  # type: ignore[arg-type]
-        obs=obs,
-        next_obs=next_obs,
-        actions=actions,
-        action_features=features,
-        primary_rewards=torch.rand(steps, envs, generator=generator, dtype=dtype),
-        helper_rewards=helper,
-        terminated=terminated,
-        episode_ended=ended,
-        log_probs=log_probs.reshape(steps, envs) - 0.05 * torch.rand(steps, envs, dtype=dtype),
-        values=values,
-        next_values=next_values,
-    )
-
+from tests.core.batches import synthetic_batch as _batch
+from tests.core.batches import synthetic_context as _context
 
 # -- DPBA ------------------------------------------------------------------------------------------------------
 
@@ -278,15 +205,20 @@ def test_pbrs_potential_is_the_helper_paid_on_arrival():
 
 def test_bipars_meta_gradient_equals_the_implicit_one_with_the_identity_solver():
     generator = torch.Generator().manual_seed(0)
-    agent = ActorCritic(obs_dim=4, action_dim=2, discrete=True)
+    agent = ActorCritic(obs_dim=4, action_dim=2, discrete=True, value_heads=2)
     batch = _batch(steps=32, envs=2, agent=agent, generator=generator)
+    next_batch = _batch(steps=32, envs=2, agent=agent, generator=generator)
     context = _context(num_envs=2)
     bipars_config = BiparsConfig()
 
     def outer_gradients(make):
         torch.manual_seed(1)
         transform = make()
+        # The loop's order: see the batch, (PPO updates), learn from it, then see the next batch, where the
+        # outer step of the first update measures g_p.
+        transform.before_policy_update(batch=batch, agent=agent)
         transform.after_policy_update(batch=batch, agent=agent, reward_scale=0.5)
+        transform.before_policy_update(batch=next_batch, agent=agent)
         return [p.grad.clone() for p in transform.phi], transform
 
     shared = {f.name: getattr(bipars_config, f.name) for f in dataclasses.fields(BiparsConfig)}

@@ -1,4 +1,4 @@
-"""The sampled estimators of method.md Sec. 3 on the entropy-regularised bandit: with actions drawn from a
+"""The sampled estimators of docs/method.md §4-5 on the entropy-regularised bandit: with actions drawn from a
 behaviour policy π_old ≠ π_θ (Remark 1's reuse of the batch), the score-function g_p, the surrogate's Hessian
 and mixed term, and the whole implicit meta-gradient agree with the exact values within a few standard errors
 (20 independent repeats × 20k samples, seeded), and in sign."""

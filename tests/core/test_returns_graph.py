@@ -1,12 +1,12 @@
 """In-graph GAE (core.rl.returns.gae_advantages) as the meta-gradient uses it: values, special cases, and its
-derivatives with respect to the rewards r_φ and the discount γ_φ (method.md Sec. 3, item 2), in float64."""
+derivatives with respect to the rewards r_φ and the discount γ_φ (docs/method.md §3), in float64."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 
-from core.rl.returns import gae_advantages
+from core.rl.returns import discounted_returns, gae_advantages, reverse_linear_recurrence
 from core.shaping.estimators import shaped_advantages
 
 torch.set_num_threads(1)
@@ -50,12 +50,13 @@ def _random_rollout(seed: int, steps: int = 9, envs: int = 3) -> dict[str, torch
     }
 
 
+@pytest.mark.parametrize("parallel", [False, True])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize(
     ("gamma", "gae_lambda"), [(0.99, 0.95), (0.7, 0.5), (0.9, 1.0), (0.9, 0.0)]
 )
 def test_gae_equals_a_plain_python_reference_loop(
-    seed: int, gamma: float, gae_lambda: float
+    seed: int, gamma: float, gae_lambda: float, parallel: bool
 ) -> None:
     rollout = _random_rollout(seed)
     assert rollout["terminated"].any() and (rollout["episode_ended"] & ~rollout["terminated"]).any()
@@ -68,8 +69,42 @@ def test_gae_equals_a_plain_python_reference_loop(
         gamma,
         gae_lambda,
     )
-    got = gae_advantages(**rollout, gamma=torch.tensor(gamma, dtype=DTYPE), gae_lambda=gae_lambda)
+    got = gae_advantages(
+        **rollout,
+        gamma=torch.tensor(gamma, dtype=DTYPE),
+        gae_lambda=gae_lambda,
+        parallel=parallel,
+    )
     torch.testing.assert_close(got, torch.tensor(expected, dtype=DTYPE), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("steps", [1, 2, 7, 64, 1000])
+def test_the_parallel_scan_solves_the_linear_recurrence(steps: int) -> None:
+    generator = torch.Generator().manual_seed(steps)
+    inputs = torch.randn(steps, 3, generator=generator, dtype=DTYPE)
+    decays = torch.rand(steps, 3, generator=generator, dtype=DTYPE)
+    decays[steps // 2] = 0.0  # an episode boundary
+    expected = torch.zeros_like(inputs)
+    running = torch.zeros(3, dtype=DTYPE)
+    for t in reversed(range(steps)):
+        running = inputs[t] + decays[t] * running
+        expected[t] = running
+    torch.testing.assert_close(
+        reverse_linear_recurrence(inputs, decays), expected, rtol=1e-12, atol=1e-12
+    )
+
+
+def test_discounted_returns_are_the_reward_scalers_running_sums() -> None:
+    rollout = _random_rollout(7, steps=40, envs=2)
+    rewards, ended = rollout["rewards"], rollout["episode_ended"]
+    expected = torch.zeros_like(rewards)
+    running = torch.zeros(2, dtype=DTYPE)
+    for t in range(rewards.shape[0]):  # as core.rl.normalization.ReturnScaler.observe
+        running = running * 0.9 + rewards[t]
+        expected[t] = running
+        running = torch.where(ended[t], 0.0, running)
+    got = discounted_returns(rewards=rewards, episode_ended=ended, gamma=0.9)
+    torch.testing.assert_close(got, expected, rtol=1e-12, atol=1e-12)
 
 
 def _hand_case(*, terminated_at_1: bool) -> torch.Tensor:
@@ -162,6 +197,12 @@ def test_gae_gradients_in_rewards_and_gamma_match_finite_differences() -> None:
     def advantages(rewards_: torch.Tensor, gamma_: torch.Tensor) -> torch.Tensor:
         return gae_advantages(rewards=rewards_, gamma=gamma_, gae_lambda=0.9, **rollout)
 
+    def parallel(rewards_: torch.Tensor, gamma_: torch.Tensor) -> torch.Tensor:
+        return gae_advantages(
+            rewards=rewards_, gamma=gamma_, gae_lambda=0.9, parallel=True, **rollout
+        )
+
+    assert torch.autograd.gradgradcheck(parallel, (rewards, gamma), eps=1e-6, atol=1e-8, rtol=1e-6)
     assert torch.autograd.gradcheck(advantages, (rewards, gamma), eps=1e-6, atol=1e-9, rtol=1e-7)
     assert torch.autograd.gradgradcheck(
         advantages, (rewards, gamma), eps=1e-6, atol=1e-8, rtol=1e-6

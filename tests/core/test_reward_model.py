@@ -84,10 +84,55 @@ def test_shaped_reward_is_primary_plus_weighted_helpers_plus_bonus_term_by_term(
 def test_zero_weights_and_zero_bonus_leave_the_primary_reward_unchanged() -> None:
     model = _model(learn_bonus=True)
     with torch.no_grad():
-        assert model.helper_weight_net is not None
-        model.helper_weight_net[-1].bias.zero_()
+        assert model.helper_weight_base is not None
+        model.helper_weight_base.zero_()
     obs, action, primary, helpers = _batch()
     torch.testing.assert_close(model.shaped_reward(primary, helpers, obs, action), primary)
+
+
+def test_z_is_its_base_weight_plus_a_deviation_centred_over_the_batch() -> None:
+    model = _model()
+    obs, action, _, _ = _batch()
+    assert model.helper_weight_base is not None and model.helper_weight_net is not None
+    with torch.no_grad():
+        model.helper_weight_base.copy_(torch.tensor([0.7, -0.4, 1.0], dtype=DTYPE)[:NUM_HELPERS])
+        model.helper_weight_net[-1].weight.normal_(0.0, 0.5)
+        model.helper_weight_net[-1].bias.fill_(3.0)  # a uniform deviation: centred away entirely
+    weights = model.helper_weights(obs, action)
+    # Over the batch, the mean of z is z̄ exactly, whatever the deviation does.
+    torch.testing.assert_close(
+        weights.mean(0), model.helper_weight_base.detach(), rtol=0, atol=1e-12
+    )
+    assert float(weights.std(0).min()) > 0.1  # and z does vary over states
+    deviation = model.helper_weight_net(model._inputs(obs, action))
+    torch.testing.assert_close(
+        weights,
+        model.helper_weight_base.detach() + deviation - deviation.mean(0),
+        rtol=0,
+        atol=1e-12,
+    )
+    # A single state uses the centre stored from the last batch: the same z as in that batch.
+    model.store_helper_weight_centre(obs, action)
+    one = model.helper_weights(obs[:1], action[:1], centre="stored")
+    torch.testing.assert_close(one, weights[:1], rtol=0, atol=1e-12)
+    # No uniform change of z reaches δ: the deviation's gradient of mean z over the batch is zero.
+    model.zero_grad()
+    model.helper_weights(obs, action).mean().backward()
+    assert all(float(p.grad.abs().max()) < 1e-12 for p in model.helper_weight_net.parameters())
+    torch.testing.assert_close(
+        model.helper_weight_base.grad, torch.full((NUM_HELPERS,), 1 / NUM_HELPERS, dtype=DTYPE)
+    )
+
+
+def test_one_weight_per_helper_without_state_dependence() -> None:
+    model = _model(state_dependent_weights=False)
+    assert model.helper_weight_net is None
+    assert [name for name, _ in model.named_parameters()] == ["helper_weight_base"]
+    obs, action, _, _ = _batch()
+    torch.testing.assert_close(
+        model.helper_weights(obs, action), torch.ones(BATCH, NUM_HELPERS, dtype=DTYPE)
+    )
+    assert model.helper_weight_deviation(obs, action) is None
 
 
 def test_switched_off_parts_are_constants_without_parameters() -> None:
@@ -116,7 +161,10 @@ def test_each_switch_owns_only_its_own_parameters() -> None:
     only_bonus = _model(learn_helper_weights=False, learn_bonus=True)
     assert all(name.startswith("bonus_net.") for name, _ in only_bonus.named_parameters())
     only_weights = _model()
-    assert all(name.startswith("helper_weight_net.") for name, _ in only_weights.named_parameters())
+    assert all(
+        name == "helper_weight_base" or name.startswith("helper_weight_net.")
+        for name, _ in only_weights.named_parameters()
+    )
 
 
 @pytest.mark.parametrize("logit", [-30.0, -5.0, 0.0, 4.595, 12.0, 30.0])
@@ -211,45 +259,96 @@ def test_gradients_reach_helper_weights_through_the_shaped_reward() -> None:
     model = _model()
     obs, action, primary, helpers = _batch()
     model.shaped_reward(primary, helpers, obs, action).sum().backward()
-    assert model.helper_weight_net is not None
+    assert model.helper_weight_base is not None and model.helper_weight_net is not None
+    # d Σ r_φ / d z̄_i = Σ_t r_h,i(t), and the zero-initialised head of δ receives the centred signal.
+    torch.testing.assert_close(model.helper_weight_base.grad, helpers.sum(dim=0))
     head = model.helper_weight_net[-1]
-    # d Σ r_φ / d bias_i = Σ_t r_h,i(t): the zero-initialised head still receives the signal.
-    torch.testing.assert_close(head.bias.grad, helpers.sum(dim=0))
+    assert float(head.weight.grad.abs().max()) > 0
+    torch.testing.assert_close(
+        head.bias.grad, torch.zeros(NUM_HELPERS, dtype=DTYPE), rtol=0, atol=1e-12
+    )
+
+
+def test_the_state_dependence_penalty_prices_the_spread_of_z() -> None:
+    model = _model()
+    obs, action, _, _ = _batch()
+    assert float(model.regulariser(obs, action, state_dependence_penalty=1.0).detach()) == 0.0
+    with torch.no_grad():
+        model.helper_weight_net[-1].weight.normal_(0.0, 0.5)
+    weights = model.helper_weights(obs, action).detach()
+    spread = (weights - weights.mean(0)).square().sum(-1).mean()
+    value = model.regulariser(obs, action, state_dependence_penalty=0.3).detach()
+    assert float(value) == pytest.approx(-0.3 * float(spread), rel=1e-10)
 
 
 def test_regulariser_sign_and_value_on_a_hand_example() -> None:
-    """R = −λ_γ γ² + λ_f mean σ(f²) with γ = 0.9, f = (0, 1, −2): −1e-3·0.81 + 1e-3·(σ(0) + σ(1) + σ(4))/3."""
+    """R = −λ_γ (γ_φ − γ)² − λ_f mean (f/c)² with γ_φ = 0.9, γ = 0.99, f = (0, 1, −2), c = 2."""
     gamma = torch.tensor(0.9, dtype=DTYPE)
     bonus = torch.tensor([0.0, 1.0, -2.0], dtype=DTYPE)
-
-    def sigmoid(x: float) -> float:
-        return 1.0 / (1.0 + math.exp(-x))
-
-    expected = -1e-3 * 0.81 + 1e-3 * (sigmoid(0.0) + sigmoid(1.0) + sigmoid(4.0)) / 3
+    expected = -1e-3 * 0.09**2 - 1e-2 * (0.0 + 0.25 + 1.0) / 3
     value = reward_regulariser(
-        learned_gamma=gamma, bonus_reward=bonus, gamma_penalty=1e-3, bonus_penalty=1e-3
+        learned_gamma=gamma,
+        task_gamma=0.99,
+        bonus_reward=bonus,
+        bonus_scale=2.0,
+        gamma_penalty=1e-3,
+        bonus_penalty=1e-2,
     )
     assert float(value) == pytest.approx(expected, rel=1e-12)
-    # Maximised: pushes γ down and |f| up.
+    # Maximised: pulls γ_φ toward the task γ and f toward 0 (the printed Eq. (5) pushed both away).
     gamma.requires_grad_(True)
     bonus.requires_grad_(True)
-    reward_regulariser(learned_gamma=gamma, bonus_reward=bonus).backward()
+    reward_regulariser(
+        learned_gamma=gamma, task_gamma=0.99, bonus_reward=bonus, bonus_scale=2.0
+    ).backward()
     assert gamma.grad is not None and bonus.grad is not None
-    assert float(gamma.grad) == pytest.approx(-2e-3 * 0.9)
+    assert float(gamma.grad) == pytest.approx(2e-3 * 0.09)
     assert float(bonus.grad[0]) == 0.0
-    assert float(bonus.grad[1]) > 0.0 > float(bonus.grad[2])
-    assert float(reward_regulariser(learned_gamma=None, bonus_reward=None)) == 0.0
+    assert float(bonus.grad[1]) < 0.0 < float(bonus.grad[2])
+    assert float(bonus.grad[1]) == pytest.approx(-2e-3 * 1.0 / 4 / 3)
+    assert float(reward_regulariser(learned_gamma=None, task_gamma=0.99, bonus_reward=None)) == 0.0
 
 
 def test_model_regulariser_covers_only_the_learned_parts() -> None:
     obs, action, _, _ = _batch()
     only_gamma = _model(learn_gamma=True, task_gamma=0.9)
-    value = only_gamma.regulariser(obs, action, gamma_penalty=0.1).detach()
-    assert float(value) == pytest.approx(-0.1 * 0.81, rel=1e-6)
-    only_bonus = _model(learn_bonus=True)
-    assert float(only_bonus.regulariser(obs, action, bonus_penalty=0.1).detach()) == pytest.approx(
-        0.1 * 0.5
+    # γ_φ starts at the task γ: no penalty until it moves.
+    assert float(only_gamma.regulariser(obs, action, gamma_penalty=0.1).detach()) == pytest.approx(
+        0.0, abs=1e-15
     )
+    with torch.no_grad():
+        only_gamma.gamma_logit.fill_(0.0)  # γ_φ = 0.5
+    value = only_gamma.regulariser(obs, action, gamma_penalty=0.1).detach()
+    assert float(value) == pytest.approx(-0.1 * 0.4**2, rel=1e-6)
+    only_bonus = _model(learn_bonus=True)
+    with torch.no_grad():
+        only_bonus.bonus_net[-1].bias.fill_(0.5)  # g = 0.5 everywhere
+    only_bonus.set_bonus_bound(2.0)  # f = 2 tanh(0.25)
+    expected = -0.1 * (math.tanh(0.25)) ** 2
+    assert float(only_bonus.regulariser(obs, action, bonus_penalty=0.1).detach()) == pytest.approx(
+        expected, rel=1e-6
+    )
+
+
+def test_bonus_is_bounded_by_c_and_equals_the_network_near_zero() -> None:
+    obs, action, _, _ = _batch()
+    model = _model(learn_bonus=True)
+    with torch.no_grad():
+        model.bonus_net[-1].bias.fill_(50.0)
+    assert torch.allclose(model.bonus(obs, action), torch.full((BATCH,), 50.0, dtype=DTYPE))
+    model.set_bonus_bound(3.0)
+    torch.testing.assert_close(
+        model.bonus(obs, action), torch.full((BATCH,), 3.0 * math.tanh(50.0 / 3.0), dtype=DTYPE)
+    )
+    assert float(model.bonus(obs, action).max()) <= 3.0
+    with torch.no_grad():
+        model.bonus_net[-1].bias.fill_(1e-4)
+    torch.testing.assert_close(
+        model.bonus(obs, action), torch.full((BATCH,), 1e-4, dtype=DTYPE), rtol=1e-6, atol=0.0
+    )
+    assert "bonus_bound" in model.state_dict()
+    with pytest.raises(ValueError, match="must be > 0"):
+        model.set_bonus_bound(0.0)
 
 
 def test_helper_weight_and_bonus_statistics() -> None:
@@ -260,7 +359,9 @@ def test_helper_weight_and_bonus_statistics() -> None:
     assert stats["shaping/helper_weight_p90/upright"] == pytest.approx(7.0)
     assert stats["shaping/helper_weight_flipped_fraction/upright"] == pytest.approx(2 / 11)
     assert stats["shaping/helper_weight_flipped_fraction/lean"] == 0.0
-    assert len(stats) == 8
+    assert stats["shaping/helper_weight_std/upright"] == pytest.approx(math.sqrt(10.0))
+    assert stats["shaping/helper_weight_std/lean"] == 0.0
+    assert len(stats) == 10
     assert "shaping/helper_weight_mean/0" in helper_weight_statistics(weights.reshape(11, 1, 2))
     bonus = bonus_reward_statistics(torch.tensor([[1.0, 3.0], [1.0, 3.0]]))
     assert bonus == {"shaping/bonus_reward_mean": 2.0, "shaping/bonus_reward_std": 1.0}

@@ -285,3 +285,42 @@ def test_histogram_of_equal_values_is_one_bin():
     got = one("histogram", [-0.1, -0.1], 10)
     assert got["counts"] == [2]
     assert got["edges"] == pytest.approx([-0.6, 0.4])
+
+
+# --- helper verdicts ----------------------------------------------------------------------------------------
+
+BANDS = {"keep_at_least": 0.5, "flip_at_most": -0.25, "window_fraction": 0.25}
+
+
+def test_verdict_bands_match_core():
+    from core.shaping.verdict import verdict_of
+
+    weights = [1.2, 0.5, 0.4999, 0.0, -0.2, -0.25, -3.0]
+    assert call(*(("verdictOf", [w, BANDS]) for w in weights)) == [verdict_of(w) for w in weights]
+
+
+def test_seed_agreement_matches_core():
+    from core import HelperVerdict, seed_agreement
+
+    weights = [-1.0, -0.8, -1.2, 0.1, 1.0]
+    verdicts = [
+        HelperVerdict(
+            verdict=v, weight=w, interval=(w, w), confidence=1.0, window_start_step=0, iterations=1
+        )
+        for w, v in zip(weights, ["flip", "flip", "flip", "fade", "keep"], strict=True)
+    ]
+    expected = seed_agreement(verdicts)
+    assert expected is not None
+    got = one(
+        "seedAgreement", [{"verdict": v.verdict, "weight": v.weight} for v in verdicts], BANDS
+    )
+    assert got == {
+        "verdict": expected.verdict,
+        "weight": pytest.approx(expected.weight),
+        "standardError": pytest.approx(expected.standard_error),
+        "agreeing": expected.agreeing,
+        "seeds": expected.seeds,
+    }
+    assert one("seedAgreement", [], BANDS) is None
+    single = one("seedAgreement", [{"verdict": "keep", "weight": 0.9}], BANDS)
+    assert single["standardError"] == 0 and single["agreeing"] == 1

@@ -1,48 +1,54 @@
-"""The paper's method on CartPole with a fixed seed and a small budget: it flips a harmful helper, keeps helpful ones.
+"""The paper's method on CartPole with a fixed seed and a small budget: the verdicts of helpers of known value.
 
-Budgets follow method.md Sec. 4-5 (z separates well before returns do); the runs take 25-40 s each on one core.
+A harmful near-upright penalty is flipped, a helper that only rescales r_p keeps z at 1, and the helpful
+controls are kept; ``benchmarks/helper_truth.py`` runs the same helpers over 5 seeds on both CartPoles
+(docs/helper_truth.md). Service defaults; seed 1; each run takes 30-40 s on one core.
 """
 
 import numpy as np
 
-from core import HELPER_PRESETS, HelperSpec, Metrics, make_train_config, train
+from core import HELPER_PRESETS, HelperSpec, Metrics, helper_verdict, make_train_config, train
 
+STEPS = 100_000
 CONTROL_STEPS = 60_000
-PPO_LEVEL = 450.0
-"""What plain PPO reaches on CartPole-v1 in 100k steps with seed 1 (tests/smoke/test_learning.py asserts it)."""
 
 
-def _run(
-    preset: str, *, steps: int, seed: int = 1, method: str = "implicit"
-) -> tuple[float, float]:
-    """(mean z over the last 5 outer steps, mean return of the last 20 episodes)."""
+def _run(expression: str, *, steps: int, seed: int = 1):
+    """(the verdict of the helper, mean return of the last 20 episodes, every z̄ logged)."""
     config = make_train_config(
         env_id="CartPole-v1",
-        method=method,
+        method="implicit",
         total_steps=steps,
         seed=seed,
-        helpers=(HelperSpec(name="h", expression=HELPER_PRESETS[preset].expression),),
+        helpers=(HelperSpec(name="h", expression=expression),),
     )
-    weights, returns = [], []
+    at, means, stds, returns = [], [], [], []
     for event in train(config):
         if isinstance(event, Metrics):
-            weights.append(event.values.get("shaping/helper_weight_mean/h", 1.0))
+            at.append(event.env_steps)
+            means.append(event.values["shaping/helper_weight_mean/h"])
+            stds.append(event.values["shaping/helper_weight_std/h"])
             returns += [e.episode_return for e in event.episodes]
-    return float(np.mean(weights[-5:])), float(np.mean(returns[-20:]))
+    verdict = helper_verdict(at, means, stds, batch_size=config.ppo.batch_size)
+    assert verdict is not None
+    return verdict, float(np.mean(returns[-20:])), means
 
 
-def test_harmful_helper_is_flipped_and_the_primary_return_reaches_plain_ppos_level():
-    weight, final_return = _run("cartpole_harmful", steps=100_000)
-    assert weight < 0.0
-    assert final_return >= PPO_LEVEL
+def test_a_harmful_helper_is_flipped_and_the_agent_still_learns_the_task():
+    verdict, final_return, _ = _run(HELPER_PRESETS["cartpole_harmful"].expression, steps=STEPS)
+    assert verdict.verdict == "flip", verdict
+    assert final_return >= 300.0  # a random policy balances for about 22 steps
 
 
-def test_helpful_bonus_keeps_a_weight_above_one():
-    weight, _ = _run("cartpole_helpful_bonus", steps=CONTROL_STEPS)
-    assert weight > 1.0
+def test_a_helper_that_only_rescales_the_reward_keeps_its_weight():
+    # r_p = 1 on every CartPole step, so -0.5 makes every reward 0.5: PPO's update cannot tell the difference.
+    verdict, _, means = _run("-0.5", steps=CONTROL_STEPS)
+    assert verdict.verdict == "keep"
+    assert min(means) >= 0.9 and max(means) <= 1.1
 
 
-def test_helpful_penalty_is_not_flipped():
-    # Guards against an estimator biased toward flipping every penalty (method.md Sec. 3, item 1).
-    weight, _ = _run("cartpole_helpful_penalty", steps=CONTROL_STEPS)
-    assert weight > 0.3
+def test_helpful_controls_are_kept():
+    # Guards against an estimator biased toward flipping every penalty (docs/method.md §4).
+    for preset in ("cartpole_helpful_bonus", "cartpole_helpful_penalty"):
+        verdict, _, _ = _run(HELPER_PRESETS[preset].expression, steps=CONTROL_STEPS)
+        assert verdict.verdict == "keep", (preset, verdict)

@@ -17,6 +17,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 from sqlalchemy.orm import Session
 
+import core
 from app.api.deps import (
     RUN_NOT_FOUND,
     EngineDep,
@@ -28,9 +29,10 @@ from app.api.deps import (
 )
 from app.db import crud
 from app.db.engine import read_only
-from app.db.models import Run
+from app.db.models import ACTIVE_STATUSES, Run
 from app.run_config import RunValidationError, validate_run_request
 from app.schemas import (
+    HelperVerdictPublic,
     HelperWeightSeries,
     HelperWeightsPublic,
     MetricSeries,
@@ -41,6 +43,7 @@ from app.schemas import (
     RunStatus,
     RunSummary,
     RunUpdate,
+    VerdictBands,
 )
 
 logger = logging.getLogger(__name__)
@@ -382,11 +385,31 @@ def read_run_metrics_csv(run_id: int, session: ReadSessionDep) -> StreamingRespo
 
 @router.get("/{run_id}/helper-weights", responses=_NOT_FOUND_RESPONSE)
 def read_run_helper_weights(run_id: int, session: ReadSessionDep) -> HelperWeightsPublic:
-    """Per helper, the learned weight z over training: mean, 10th and 90th percentile, fraction flipped.
+    """Per helper, the learned weight z over training (mean, std, 10th and 90th percentile, fraction flipped)
+    and the verdict so far: keep, fade or flip, with its 95% interval and confidence.
 
-    From the ``shaping/helper_weight_*/<name>`` metrics; methods with fixed weights report none (empty lists).
+    From the ``shaping/helper_weight_*/<name>`` metrics; methods with fixed weights report none (empty lists,
+    no verdict). The verdict reads the last quarter of the outer steps logged so far; ``final`` says whether
+    the run has stopped.
     """
     with session.begin():
         run = run_or_404(session, run_id)
         helpers = crud.read_helper_weights(session=session, run=run)
-    return HelperWeightsPublic(helpers=[HelperWeightSeries(**h) for h in helpers])
+        final = run.status not in ACTIVE_STATUSES
+        method = core.METHODS.get(run.method)
+    return HelperWeightsPublic(
+        helpers=[
+            HelperWeightSeries(
+                **{k: v for k, v in h.items() if k != "verdict"},
+                verdict=HelperVerdictPublic.model_validate(h["verdict"]) if h["verdict"] else None,
+            )
+            for h in helpers
+        ],
+        bands=VerdictBands(
+            keep_at_least=core.VERDICT_KEEP_AT_LEAST,
+            flip_at_most=core.VERDICT_FLIP_AT_MOST,
+            window_fraction=core.VERDICT_WINDOW_FRACTION,
+        ),
+        final=final,
+        learns_helper_weights=method is not None and method.learns_helper_weights,
+    )

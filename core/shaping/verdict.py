@@ -1,0 +1,161 @@
+"""A verdict per helper, read off its learned weight z_φ: keep, fade or flip, with a confidence.
+
+z starts at 1 (the helper as written). The verdict reads z̄, the mean of the batch-mean z over the last quarter
+of the outer steps (where the learner has had its say), in three bands:
+
+    keep   z̄ ≥ 0.5            the learner uses the helper at least at half the weight it was written with
+    flip   z̄ ≤ −0.25          the learner reverses it, decisively (a quarter of the written weight, negated)
+    fade   in between         the learner has turned it (nearly) off
+
+The flip band starts below 0, not at 0, so a faded helper whose weight hovers around 0 is not called flipped.
+The confidence is the fraction of bootstrap replicates of z̄ that land in the same band, and the interval is their
+95% percentile interval. A replicate resamples the window's iterations in circular blocks of ⌈n^(1/3)⌉ (z drifts
+slowly, so neighbouring iterations are not independent) and, within each iteration, the states of its batch,
+by the central-limit form of resampling them: the batch mean plus N(0, std² / batch size).
+
+Across seeds (``seed_agreement``) the consensus is the band of the mean z̄ over the seeds, and the agreement is
+how many seeds' own verdicts match it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+Verdict = Literal["keep", "fade", "flip"]
+
+KEEP_AT_LEAST = 0.5
+"""z̄ at or above this: keep."""
+FLIP_AT_MOST = -0.25
+"""z̄ at or below this: flip."""
+WINDOW_FRACTION = 0.25
+"""The verdict reads the last quarter of the outer steps."""
+BOOTSTRAP_REPLICATES = 2000
+
+
+def verdict_of(weight: float) -> Verdict:
+    """The band of a helper weight z̄ (see the module docstring)."""
+    if weight >= KEEP_AT_LEAST:
+        return "keep"
+    if weight <= FLIP_AT_MOST:
+        return "flip"
+    return "fade"
+
+
+@dataclass(frozen=True, kw_only=True)
+class HelperVerdict:
+    """The verdict on one helper of one run."""
+
+    verdict: Verdict
+    weight: float
+    """z̄: the mean batch-mean z over the window."""
+    interval: tuple[float, float]
+    """95% bootstrap interval of z̄."""
+    confidence: float
+    """Fraction of bootstrap replicates of z̄ in the same band as z̄, in [0, 1]."""
+    window_start_step: int
+    """The env step of the window's first iteration."""
+    iterations: int
+    """Outer steps in the window."""
+
+
+def helper_verdict(
+    steps: Sequence[float],
+    means: Sequence[float],
+    stds: Sequence[float] | None = None,
+    *,
+    batch_size: int | None = None,
+    window_fraction: float = WINDOW_FRACTION,
+    replicates: int = BOOTSTRAP_REPLICATES,
+    seed: int = 0,
+) -> HelperVerdict | None:
+    """The verdict from a run's per-iteration z statistics (``shaping/helper_weight_{mean,std}/<name>``).
+
+    Args:
+        steps: env steps of the iterations, ascending.
+        means: batch-mean z per iteration.
+        stds: batch std of z per iteration (over states), or None to resample iterations only.
+        batch_size: states per batch (the CLT scale of the within-batch resampling); None or with ``stds``
+            None: no within-batch noise.
+        window_fraction: the fraction of the last iterations the verdict reads.
+        replicates: bootstrap replicates.
+        seed: of the bootstrap's generator (the verdict of the same data is always the same).
+
+    Returns:
+        The verdict, or None with fewer than 2 iterations (nothing learned yet to judge).
+    """
+    if len(steps) != len(means) or (stds is not None and len(stds) != len(means)):
+        raise ValueError(
+            f"steps, means and stds must have one entry per iteration, got "
+            f"{len(steps)}, {len(means)} and {None if stds is None else len(stds)}"
+        )
+    if not 0 < window_fraction <= 1:
+        raise ValueError(f"window_fraction must be in (0, 1], got {window_fraction}")
+    if len(means) < 2:
+        return None
+    size = max(1, math.ceil(window_fraction * len(means)))
+    window = np.asarray(means[-size:], dtype=np.float64)
+    spread = (
+        np.zeros_like(window)
+        if stds is None or not batch_size
+        else np.asarray(stds[-size:], dtype=np.float64) / math.sqrt(batch_size)
+    )
+    weight = float(window.mean())
+    generator = np.random.default_rng(seed)
+    block = max(1, math.ceil(size ** (1 / 3)))
+    blocks = math.ceil(size / block)
+    starts = generator.integers(0, size, size=(replicates, blocks))
+    index = ((starts[:, :, None] + np.arange(block)) % size).reshape(replicates, -1)[:, :size]
+    resampled = window[index] + spread[index] * generator.standard_normal(index.shape)
+    replicate_weights = resampled.mean(axis=1)
+    verdict = verdict_of(weight)
+    bands = np.where(
+        replicate_weights >= KEEP_AT_LEAST,
+        "keep",
+        np.where(replicate_weights <= FLIP_AT_MOST, "flip", "fade"),
+    )
+    low, high = np.percentile(replicate_weights, [2.5, 97.5])
+    return HelperVerdict(
+        verdict=verdict,
+        weight=weight,
+        interval=(float(low), float(high)),
+        confidence=float((bands == verdict).mean()),
+        window_start_step=int(steps[-size]),
+        iterations=size,
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class SeedAgreement:
+    """The verdict on one helper across the seeds of a group of runs."""
+
+    verdict: Verdict
+    """The band of the mean z̄ over the seeds."""
+    weight: float
+    """Mean z̄ over the seeds."""
+    standard_error: float
+    """Standard error of that mean (0 for one seed)."""
+    agreeing: int
+    """Seeds whose own verdict is ``verdict``."""
+    seeds: int
+
+
+def seed_agreement(verdicts: Sequence[HelperVerdict]) -> SeedAgreement | None:
+    """How many seeds agree on a helper (None for no verdicts)."""
+    if not verdicts:
+        return None
+    weights = np.asarray([v.weight for v in verdicts])
+    weight = float(weights.mean())
+    consensus = verdict_of(weight)
+    error = float(weights.std(ddof=1) / math.sqrt(len(weights))) if len(weights) > 1 else 0.0
+    return SeedAgreement(
+        verdict=consensus,
+        weight=weight,
+        standard_error=error,
+        agreeing=sum(v.verdict == consensus for v in verdicts),
+        seeds=len(verdicts),
+    )

@@ -1,0 +1,104 @@
+"""The helper verdict (keep, fade, flip) on z series whose answer is known by construction."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from core import helper_verdict, seed_agreement
+from core.shaping.verdict import FLIP_AT_MOST, KEEP_AT_LEAST, verdict_of
+
+
+def _series(
+    values: list[float], *, std: float = 0.0
+) -> tuple[list[float], list[float], list[float]]:
+    steps = [2048.0 * (i + 1) for i in range(len(values))]
+    return steps, values, [std] * len(values)
+
+
+def test_bands() -> None:
+    assert verdict_of(1.0) == "keep"
+    assert verdict_of(KEEP_AT_LEAST) == "keep"
+    assert verdict_of(0.49) == "fade"
+    assert verdict_of(0.0) == "fade"
+    assert verdict_of(-0.2) == "fade"
+    assert verdict_of(FLIP_AT_MOST) == "flip"
+    assert verdict_of(-3.0) == "flip"
+
+
+def test_an_untouched_helper_is_kept_with_full_confidence() -> None:
+    verdict = helper_verdict(*_series([1.0] * 40), batch_size=2048)
+    assert verdict is not None
+    assert verdict.verdict == "keep"
+    assert verdict.weight == pytest.approx(1.0)
+    assert verdict.interval == pytest.approx((1.0, 1.0))
+    assert verdict.confidence == 1.0
+    assert verdict.iterations == 10
+    assert verdict.window_start_step == 2048 * 31
+
+
+def test_only_the_last_quarter_counts() -> None:
+    # Trusted for three quarters of the run, flipped at the end: the verdict is the end.
+    values = [1.0] * 30 + [-1.0] * 10
+    verdict = helper_verdict(*_series(values))
+    assert verdict is not None
+    assert verdict.verdict == "flip"
+    assert verdict.weight == pytest.approx(-1.0)
+
+
+def test_a_weight_hovering_around_zero_fades_and_is_not_called_flipped() -> None:
+    rng = np.random.default_rng(0)
+    values = list(0.1 * rng.standard_normal(80))
+    verdict = helper_verdict(*_series(values, std=0.3), batch_size=2048)
+    assert verdict is not None
+    assert verdict.verdict == "fade"
+    assert verdict.confidence > 0.99
+    low, high = verdict.interval
+    assert low < verdict.weight < high
+    assert low > -0.25 and high < 0.5
+
+
+def test_confidence_falls_near_a_band_edge_and_the_interval_covers_it() -> None:
+    rng = np.random.default_rng(1)
+    values = list(KEEP_AT_LEAST + 0.3 * rng.standard_normal(200))
+    verdict = helper_verdict(*_series(values))
+    assert verdict is not None
+    assert 0.2 < verdict.confidence < 0.95
+    assert verdict.interval[0] < KEEP_AT_LEAST < verdict.interval[1]
+
+
+def test_within_batch_spread_widens_the_interval() -> None:
+    values = [0.8, 0.82, 0.79, 0.81] * 10
+    narrow = helper_verdict(*_series(values, std=0.0), batch_size=16)
+    wide = helper_verdict(*_series(values, std=2.0), batch_size=16)
+    assert narrow is not None and wide is not None
+    assert (wide.interval[1] - wide.interval[0]) > 2 * (narrow.interval[1] - narrow.interval[0])
+
+
+def test_the_same_data_always_gives_the_same_verdict() -> None:
+    rng = np.random.default_rng(2)
+    series = _series(list(rng.standard_normal(30)), std=0.5)
+    assert helper_verdict(*series, batch_size=64) == helper_verdict(*series, batch_size=64)
+
+
+def test_too_little_data_has_no_verdict_and_bad_input_is_refused() -> None:
+    assert helper_verdict([2048.0], [1.0]) is None
+    with pytest.raises(ValueError, match="one entry per iteration"):
+        helper_verdict([1.0, 2.0], [1.0])
+    with pytest.raises(ValueError, match="window_fraction"):
+        helper_verdict([1.0, 2.0], [1.0, 1.0], window_fraction=0.0)
+
+
+def test_seed_agreement_counts_the_seeds_that_share_the_consensus() -> None:
+    runs = [[-1.0] * 8, [-0.8] * 8, [-1.2] * 8, [0.1] * 8, [1.0] * 8]
+    verdicts = [helper_verdict(*_series(values)) for values in runs]
+    agreement = seed_agreement([v for v in verdicts if v is not None])
+    assert agreement is not None
+    assert agreement.verdict == "flip"  # mean of (-1, -0.8, -1.2, 0.1, 1.0) = -0.38
+    assert agreement.agreeing == 3
+    assert agreement.seeds == 5
+    assert agreement.weight == pytest.approx(-0.38)
+    assert agreement.standard_error == pytest.approx(
+        np.std([-1, -0.8, -1.2, 0.1, 1.0], ddof=1) / 5**0.5
+    )
+    assert seed_agreement([]) is None
