@@ -395,9 +395,10 @@ def _add_reproduce_parser(commands: Any) -> None:
         description="Train every (task, method, seed) run of one of the paper's experiments, one run at a "
         "time, then write curves.csv, a PNG per task and results.md under OUT/EXPERIMENT. Finished runs "
         "are kept (one CSV each in OUT/EXPERIMENT/runs) and skipped when the command is run again, so an "
-        "interrupted reproduction resumes. Default budgets fit a 2-core machine (CartPole about 15 "
-        f"minutes per experiment, MuJoCo about 1.5 hours): {budgets}. Raise --steps on a bigger machine "
-        "(the paper's MuJoCo curves run to 1,000,000).",
+        "interrupted reproduction resumes. Default budgets are the paper's, with the seeds a reviewer "
+        f"asks for: {budgets}. CartPole takes about 35 minutes per experiment on one core, MuJoCo about "
+        "90 one-core hours at 1M steps: lower --steps on a small machine, and share the work between "
+        "processes with --task and --seed (benchmarks/reproduce_grid.py does).",
     )
     parser.add_argument("experiment", choices=list(EXPERIMENTS), help="the experiment to rerun")
     parser.add_argument(
@@ -417,6 +418,15 @@ def _add_reproduce_parser(commands: Any) -> None:
         help="only this task of the experiment (repeatable; default: all of them)",
     )
     parser.add_argument(
+        "--seed",
+        action="append",
+        type=int,
+        default=None,
+        metavar="K",
+        help="train only seed K of 1..SEEDS (repeatable; default: all), so several processes can share "
+        "a reproduction; the report covers every finished seed",
+    )
+    parser.add_argument(
         "--db",
         default=None,
         help="run store to record every run in, so the dashboard can compare them "
@@ -424,6 +434,13 @@ def _add_reproduce_parser(commands: Any) -> None:
     )
     parser.add_argument(
         "--no-record", action="store_true", help="do not record the runs in the store"
+    )
+    parser.add_argument(
+        "--statistic",
+        choices=["iqm", "mean"],
+        default="iqm",
+        help="how seeds are aggregated in the tables and figures: iqm (interquartile mean with a 95%% "
+        "stratified bootstrap interval, the default) or mean (mean +- standard error)",
     )
     parser.set_defaults(handler=_run_reproduce)
 
@@ -440,9 +457,17 @@ def _run_reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) ->
         parser.error(
             f"{experiment.name} has no task {', '.join(unknown)}; its tasks: {', '.join(experiment.env_ids)}"
         )
-    total_runs = len(tasks) * len(experiment.methods) * seeds
+    outside = sorted(set(args.seed or ()) - set(range(1, seeds + 1)))
+    if outside:
+        parser.error(f"--seed {outside} outside 1..{seeds}")
+    total_runs = len(tasks) * len(experiment.methods) * len(args.seed or range(seeds))
     progress = run_reproduction(
-        experiment, out_dir=args.out, seeds=seeds, steps=steps, env_ids=tasks
+        experiment,
+        out_dir=args.out,
+        seeds=seeds,
+        steps=steps,
+        env_ids=tasks,
+        only_seeds=args.seed,
     )
     recorder = _ReproductionRecorder(args, experiment.name)
     done_steps = 0
@@ -466,7 +491,14 @@ def _run_reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) ->
             raise
         finally:
             recorder.stop("interrupted", "the reproduction ended before this run finished")
-    files = write_report(experiment, out_dir=args.out, seeds=seeds, steps=steps, env_ids=tasks)
+    files = write_report(
+        experiment,
+        out_dir=args.out,
+        seeds=seeds,
+        steps=steps,
+        env_ids=tasks,
+        statistic=args.statistic,
+    )
     print(f"curves: {files.curves_csv}")
     for figure in files.figures:
         print(f"figure: {figure}")

@@ -3,17 +3,17 @@
     python benchmarks/helper_truth.py [--seeds 5] [--steps 100000] [--jobs 2] [--out docs/helper_truth/after]
     python benchmarks/helper_truth.py --report-only --out docs/helper_truth/after
 
-Every helper below has a value we know in advance (expected verdict):
+Every helper below has a value we know in advance (expected verdict); the expressions are core's presets:
 
-    harmful_upright   -0.1 when the pole is near upright                       flip
-    harmful_pd        -1 whenever the action is what a PD controller on theta   flip
-                      and theta_dot would do (BARFI's test; the PD policy
-                      theta + 0.5 theta_dot > 0 -> push right balances for 500)
-    constant_plus     +0.5 on every step: r_p = 1 per step, so only a rescale   keep, z in [0.7, 1.3]
-    constant_minus    -0.5 on every step: likewise                              keep, z in [0.7, 1.3]
-    random_function   a fixed pseudo-random function of the state in [-1, 1]    fade
-    lean_penalty      -0.1 when the pole leans far (a helpful penalty)          keep
-    upright_bonus     +0.1 when the pole is near upright (a helpful bonus)      keep
+    harmful_upright   cartpole_harmful: -0.1 when the pole is near upright        flip
+    harmful_pd        cartpole_harmful_pd: -1 whenever the action is what a PD     flip
+                      controller on theta and theta_dot would do (BARFI's test)
+    constant_plus     +0.5 on every step: r_p = 1 per step, so only a rescale     keep, z in [0.7, 1.3]
+    constant_minus    -0.5 on every step: likewise                                keep, z in [0.7, 1.3]
+    random_function   cartpole_random_function: a fixed pseudo-random function    fade
+                      of the state in {-1, 1}
+    lean_penalty      cartpole_helpful_penalty: -0.1 when the pole leans far      keep
+    upright_bonus     cartpole_helpful_bonus: +0.1 when the pole is near upright  keep
 
 The implicit method trains with the service's defaults (``make_train_config`` with no hyperparameters) on
 CartPole-v1 and ContinuousCartPole-v0; ``ppo`` and ``naive`` also train with the PD helper, for returns.
@@ -36,10 +36,6 @@ from pathlib import Path
 from typing import Any
 
 ENVS = ("CartPole-v1", "ContinuousCartPole-v0")
-PD_DIRECTION = "theta + 0.5 * theta_dot"
-"""The PD controller's push: right when positive (500 steps of balance on CartPole-v1, 10 of 10 episodes)."""
-RANDOM_FUNCTION = "sign(sin(97.3 * x + 53.1 * x_dot + 311.7 * theta + 71.9 * theta_dot))"
-"""A fixed, deterministic function of the state in {-1, 1} that carries no information about r_p."""
 
 
 @dataclass(frozen=True)
@@ -47,30 +43,27 @@ class KnownHelper:
     name: str
     expected: str
     """keep, fade or flip."""
-    expression_discrete: str
-    expression_continuous: str
+    preset_discrete: str
+    preset_continuous: str
+    """Names in core.HELPER_PRESETS, for CartPole-v1 and ContinuousCartPole-v0."""
     scale_only: bool = False
     """A pure rescaling of r_p: z must also stay within SCALE_ONLY_BAND."""
 
     def expression(self, env_id: str) -> str:
-        return self.expression_discrete if env_id == "CartPole-v1" else self.expression_continuous
+        from core import HELPER_PRESETS
+
+        name = self.preset_discrete if env_id == "CartPole-v1" else self.preset_continuous
+        return HELPER_PRESETS[name].expression
 
 
 HELPERS = (
-    KnownHelper(
-        "harmful_upright", "flip", "-0.1 * (abs(theta) < 0.05)", "-0.1 * (abs(theta) < 0.05)"
-    ),
-    KnownHelper(
-        "harmful_pd",
-        "flip",
-        f"-1 * (action[0] == ({PD_DIRECTION} > 0))",
-        f"-1 * (action[0] * ({PD_DIRECTION}) > 0)",
-    ),
-    KnownHelper("constant_plus", "keep", "0.5", "0.5", scale_only=True),
-    KnownHelper("constant_minus", "keep", "-0.5", "-0.5", scale_only=True),
-    KnownHelper("random_function", "fade", RANDOM_FUNCTION, RANDOM_FUNCTION),
-    KnownHelper("lean_penalty", "keep", "-0.1 * (abs(theta) > 0.1)", "-0.1 * (abs(theta) > 0.1)"),
-    KnownHelper("upright_bonus", "keep", "0.1 * (abs(theta) < 0.05)", "0.1 * (abs(theta) < 0.05)"),
+    KnownHelper("harmful_upright", "flip", "cartpole_harmful", "cartpole_harmful"),
+    KnownHelper("harmful_pd", "flip", "cartpole_harmful_pd", "continuous_cartpole_harmful_pd"),
+    KnownHelper("constant_plus", "keep", "constant_plus", "constant_plus", scale_only=True),
+    KnownHelper("constant_minus", "keep", "constant_minus", "constant_minus", scale_only=True),
+    KnownHelper("random_function", "fade", "cartpole_random_function", "cartpole_random_function"),
+    KnownHelper("lean_penalty", "keep", "cartpole_helpful_penalty", "cartpole_helpful_penalty"),
+    KnownHelper("upright_bonus", "keep", "cartpole_helpful_bonus", "cartpole_helpful_bonus"),
 )
 HELPERS_BY_NAME = {helper.name: helper for helper in HELPERS}
 SCALE_ONLY_BAND = (0.7, 1.3)
@@ -245,6 +238,56 @@ def _mean_se(values: list[float]) -> str:
     return f"{array.mean():.1f} ± {array.std(ddof=1) / np.sqrt(len(array)):.1f}"
 
 
+def _plot_weights(
+    out: Path, env_id: str, records: dict[RunKey, dict[str, Any] | None], seeds: list[int]
+) -> Path:
+    """``z_<env>.png``: z̄ over training per helper, every seed (thin) and their mean (thick), the bands."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    figure, axes = plt.subplots(1, len(HELPERS), figsize=(3.1 * len(HELPERS), 2.9), sharey=True)
+    for axis, helper in zip(axes, HELPERS, strict=True):
+        curves = []
+        for seed in seeds:
+            record = records.get(RunKey(env_id, helper.name, "implicit", seed))
+            if not record:
+                continue
+            rows = [row for row in record["iterations"] if "mean" in row]
+            steps = np.array([row["env_steps"] for row in rows])
+            weights = np.array([row["mean"] for row in rows])
+            axis.plot(steps, weights, color="tab:blue", alpha=0.3, lw=0.8)
+            curves.append((steps, weights))
+        if curves:
+            length = min(len(w) for _, w in curves)
+            axis.plot(
+                curves[0][0][:length],
+                np.mean([w[:length] for _, w in curves], 0),
+                color="tab:blue",
+                lw=2,
+            )
+        axis.axhspan(0.5, 10, color="tab:green", alpha=0.06)
+        axis.axhspan(-10, -0.25, color="tab:red", alpha=0.06)
+        axis.axhline(1.0, color="k", lw=0.5, ls=":")
+        axis.axhline(0.0, color="k", lw=0.5)
+        axis.set_title(f"{helper.name}\n(expected: {helper.expected})", fontsize=9)
+        axis.set_xlabel("env steps", fontsize=8)
+        axis.tick_params(labelsize=7)
+    axes[0].set_ylabel("z̄ (batch mean of z)")
+    axes[0].set_ylim(-2.5, 3.0)
+    figure.suptitle(
+        f"{env_id}: z per helper, {len(seeds)} seeds (green: keep band, red: flip band)",
+        fontsize=10,
+    )
+    figure.tight_layout()
+    path = out / f"z_{env_id}.png"
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+    return path
+
+
 def write_summary(out: Path, keys: list[RunKey], *, extra_run_dirs: list[Path]) -> str:
     """The verdict and returns tables of the finished runs, written to ``<out>/summary.md``."""
     from core import seed_agreement
@@ -307,6 +350,9 @@ def write_summary(out: Path, keys: list[RunKey], *, extra_run_dirs: list[Path]) 
             )
     wall = sum(r["wall_seconds"] for r in records.values() if r)
     lines += ["", f"Training time of these runs: {wall / 3600:.2f} h of one core."]
+    for env_id in envs:
+        figure = _plot_weights(out, env_id, records, seeds)
+        lines += ["", f"![z per helper on {env_id}]({figure.name})"]
     text = "\n".join(lines) + "\n"
     (out / "summary.md").write_text(text)
     return text

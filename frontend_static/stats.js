@@ -349,3 +349,55 @@ export function seedAgreement(verdicts, bands) {
     seeds: verdicts.length,
   };
 }
+
+/**
+ * Interquartile mean (core.reproduce.statistics.interquartile_mean, rliable's aggregate_iqm): the mean of the
+ * finite values left after cutting floor(n/4) from each end.
+ */
+export function interquartileMean(values) {
+  const sorted = values.filter((v) => v !== null && v !== undefined && Number.isFinite(v)).sort((a, b) => a - b);
+  if (!sorted.length) return NaN;
+  const cut = Math.floor(0.25 * sorted.length);
+  const kept = sorted.slice(cut, sorted.length - cut);
+  return kept.reduce((sum, v) => sum + v, 0) / kept.length;
+}
+
+/** A small seeded generator (mulberry32), so the same runs always show the same interval. */
+function seededRandom(seed) {
+  let state = seed >>> 0;
+  return () => {
+    state = (state + 0x6d2b79f5) >>> 0;
+    let t = state;
+    t = Math.imul(t ^ (t >>> 15), t | 1);
+    t ^= t + Math.imul(t ^ (t >>> 7), t | 61);
+    return ((t ^ (t >>> 14)) >>> 0) / 4294967296;
+  };
+}
+
+function percentile(sorted, q) {
+  const position = (sorted.length - 1) * q;
+  const below = Math.floor(position);
+  const above = Math.min(sorted.length - 1, below + 1);
+  return sorted[below] + (sorted[above] - sorted[below]) * (position - below);
+}
+
+/**
+ * IQM over runs with its 95% bootstrap interval (the runs resampled with replacement; one task, so the
+ * stratified bootstrap of core.reproduce.statistics.bootstrap_interval).
+ *
+ * @returns {{value: number, low: number, high: number, n: number}}
+ */
+export function iqmInterval(values, { replicates = 2000, seed = 1 } = {}) {
+  const finite = values.filter((v) => v !== null && v !== undefined && Number.isFinite(v));
+  const n = finite.length;
+  if (n === 0) return { value: NaN, low: NaN, high: NaN, n: 0 };
+  const random = seededRandom(seed);
+  const estimates = new Array(replicates);
+  const sample = new Array(n);
+  for (let r = 0; r < replicates; r++) {
+    for (let i = 0; i < n; i++) sample[i] = finite[Math.floor(random() * n)];
+    estimates[r] = interquartileMean(sample);
+  }
+  estimates.sort((a, b) => a - b);
+  return { value: interquartileMean(finite), low: percentile(estimates, 0.025), high: percentile(estimates, 0.975), n };
+}

@@ -1,4 +1,4 @@
-"""The literature's baselines, each a small reward transform on the shared PPO loop (docs/method.md §9).
+"""The literature's baselines, each a small reward transform on the shared PPO loop (docs/method.md §10).
 
 Modules:
     ``core.baselines.potentials``: F = γ Φ(next) − Φ(now), the potential-based shaping both DPBA and PBRS use.

@@ -12,7 +12,7 @@ class DelayedReward(gym.Wrapper[np.ndarray, Any, np.ndarray, Any]):
     """Accumulate the reward over ``delay`` steps and release the sum every ``delay``-th step or at episode end.
 
     Every other step returns 0. ``info["true_reward"]`` always carries the undelayed reward of the step, so
-    the true episode return can be reported (docs/method.md §9).
+    the true episode return can be reported (docs/method.md §10).
     """
 
     def __init__(self, env: gym.Env[np.ndarray, Any], delay: int) -> None:

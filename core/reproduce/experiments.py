@@ -1,9 +1,9 @@
 """The paper's three experiments (Sec. 4.1-4.3, Figures 1-3) as data: tasks, methods, helpers, budgets.
 
-Budgets. The defaults fit a 2-core machine running one training process at a time (about 2,500 env steps per
-second for PPO on these tasks, measured): ``cartpole-*`` 100k steps x 5 seeds x 2 tasks x 5 methods (about 15
-minutes each), ``mujoco-*`` 200k steps x 3 seeds x 3 tasks x 5-6 methods (about 1.5 hours each). The paper's
-MuJoCo curves run to 1M steps: pass ``steps=1_000_000`` (``--steps``) on a bigger machine.
+Budgets. The defaults are what the paper ran, with the seeds a reviewer asks for: ``cartpole-*`` 100k steps x 10
+seeds x 2 tasks x 5 methods (about 35 minutes each on one core), ``mujoco-*`` 1M steps x 5 seeds x 3 tasks x
+5-6 methods (about 90 one-core hours each at 1,000 steps/s). On a small machine pass ``steps`` (``--steps``)
+and train tasks in parallel (``--task``); results are kept per budget, so budgets never mix.
 
 PPO. CartPole uses CleanRL's ``ppo.py`` settings (4 envs x 128 steps, 4 epochs of 4 minibatches, lr 2.5e-4,
 entropy 0.01), under which the learned-reward methods take an outer step every 512 steps (the CartPole
@@ -63,6 +63,10 @@ class Experiment:
     """The id on the command line (``cartpole-harmful``)."""
     title: str
     """What it reproduces, for the report."""
+    short_title: str
+    """A name for a menu (the dashboard's presets): "CartPole with a harmful helper"."""
+    description: str = ""
+    """What it tests and what to expect, in a sentence or two, for the dashboard."""
     env_ids: tuple[str, ...]
     """The tasks: one figure panel (PNG) and one table each."""
     methods: tuple[MethodVariant, ...]
@@ -107,15 +111,26 @@ _SHAPING_CURVES = (
 )
 
 
-def _cartpole(name: str, preset: str, title: str) -> Experiment:
+def _cartpole(
+    name: str,
+    presets: str | Mapping[str, str],
+    title: str,
+    short_title: str,
+    description: str,
+    methods: tuple[MethodVariant, ...] = _SHAPING_CURVES,
+) -> Experiment:
     return Experiment(
         name=name,
         title=title,
+        short_title=short_title,
+        description=description,
         env_ids=CARTPOLE_ENV_IDS,
-        methods=_SHAPING_CURVES,
-        helper_presets=dict.fromkeys(CARTPOLE_ENV_IDS, preset),
+        methods=methods,
+        helper_presets=dict(presets)
+        if not isinstance(presets, str)
+        else dict.fromkeys(CARTPOLE_ENV_IDS, presets),
         default_steps=100_000,
-        default_seeds=5,
+        default_seeds=10,
         ppo_hyperparameters=dict.fromkeys(CARTPOLE_ENV_IDS, CARTPOLE_PPO),
     )
 
@@ -131,15 +146,41 @@ _EXPERIMENTS = (
         "cartpole-harmful",
         "cartpole_harmful",
         "Figure 1a: a harmful helper (-0.1 near upright) on discrete and continuous CartPole",
+        "CartPole with a harmful helper",
+        "Sec. 4.1: a helper that penalises keeping the pole upright; the learned weight should turn "
+        "negative.",
     ),
     _cartpole(
         "cartpole-random",
         "cartpole_random",
         "Figure 1b: a random helper (uniform in [-1, 1]) on discrete and continuous CartPole",
+        "CartPole with a random helper",
+        "Sec. 4.1: a helper drawn uniformly from [-1, 1] every step; its weight should fade.",
+    ),
+    _cartpole(
+        "cartpole-harmful-pd",
+        {
+            "CartPole-v1": "cartpole_harmful_pd",
+            "ContinuousCartPole-v0": "continuous_cartpole_harmful_pd",
+        },
+        "A strongly harmful helper: -1 whenever the agent pushes as a balancing PD controller would",
+        "CartPole with a strongly harmful helper",
+        "Harder than Sec. 4.1 (BARFI's test): naive shaping with this helper is paid for the wrong push, "
+        "so methods should separate in returns, not only in the learned weight.",
+    ),
+    _cartpole(
+        "cartpole-random-function",
+        "cartpole_random_function",
+        "A random helper that is a fixed function of the state (+-1), not fresh noise every step",
+        "CartPole with a random function of the state",
+        "Harder than Sec. 4.1's random helper: the same state always gets the same value, so a policy "
+        "can chase it; its weight should fade.",
     ),
     Experiment(
         name="mujoco-torque",
         title="Figure 2: the torque helper w (0.25 - mean |a|) on MuJoCo (learning to shape rewards)",
+        short_title="MuJoCo with a torque helper",
+        description="Sec. 4.2: the RCPO torque helper w (0.25 - mean|a|) on the locomotion tasks.",
         env_ids=MUJOCO_ENV_IDS,
         methods=(
             MethodVariant(label="ppo", method="ppo", reference=True),
@@ -150,13 +191,16 @@ _EXPERIMENTS = (
             MethodVariant(label="implicit", method="implicit"),
         ),
         helper_presets=_TORQUE_PRESETS,
-        default_steps=200_000,
-        default_seeds=3,
+        default_steps=1_000_000,
+        default_seeds=5,
         ppo_hyperparameters=dict.fromkeys(MUJOCO_ENV_IDS, MUJOCO_PPO),
     ),
     Experiment(
         name="mujoco-delayed",
         title="Figure 3: primary reward delayed by 20 steps, no helper (learning optimal rewards)",
+        short_title="MuJoCo with delayed rewards",
+        description="Sec. 4.3 (LIRPG's setting): the primary reward released every 20 steps and no helper; "
+        "ours learns an intrinsic reward f.",
         env_ids=MUJOCO_ENV_IDS,
         methods=(
             MethodVariant(label="ppo", method="ppo", reference=True),
@@ -176,14 +220,15 @@ _EXPERIMENTS = (
             ),
         ),
         delay=20,
-        default_steps=200_000,
-        default_seeds=3,
+        default_steps=1_000_000,
+        default_seeds=5,
         ppo_hyperparameters=dict.fromkeys(MUJOCO_ENV_IDS, MUJOCO_PPO),
     ),
 )
 
 EXPERIMENTS: Mapping[str, Experiment] = MappingProxyType({e.name: e for e in _EXPERIMENTS})
-"""The paper's experiments by name: cartpole-harmful, cartpole-random, mujoco-torque, mujoco-delayed."""
+"""The paper's experiments by name (cartpole-harmful, cartpole-random, mujoco-torque, mujoco-delayed) and two
+harder CartPole ones (cartpole-harmful-pd, cartpole-random-function)."""
 
 
 def get_experiment(name: str) -> Experiment:
@@ -203,6 +248,7 @@ def reproduction_runs(
     steps: int | None = None,
     ppo_overrides: Mapping[str, Any] | None = None,
     env_ids: Sequence[str] | None = None,
+    only_seeds: Sequence[int] | None = None,
 ) -> list[ReproductionRun]:
     """Every (task, method, seed) run of the experiment, seeds 1..``seeds``, in the order they are trained.
 
@@ -213,6 +259,8 @@ def reproduction_runs(
         ppo_overrides: PPO hyperparameters applied on top of the experiment's, for every run (tests use a
             tiny PPO; a bigger machine might raise ``num_envs``).
         env_ids: only these of the experiment's tasks (default: all), for a machine that affords fewer.
+        only_seeds: only these of the seeds 1..``seeds`` (default: all), so several processes can share a
+            reproduction, one seed each.
 
     Raises:
         ValueError: non-positive seeds or steps, a task not in the experiment, or invalid hyperparameters.
@@ -226,6 +274,9 @@ def reproduction_runs(
         raise ValueError(
             f"{experiment.name} has no task(s) {', '.join(unknown)}; its tasks: {', '.join(experiment.env_ids)}"
         )
+    outside = sorted(set(only_seeds or ()) - set(range(1, seeds + 1)))
+    if outside:
+        raise ValueError(f"seeds {outside} are outside 1..{seeds}")
     runs = []
     for env_id in experiment.env_ids:
         if env_ids and env_id not in env_ids:
@@ -238,6 +289,8 @@ def reproduction_runs(
                 **variant.hyperparameters,
             }
             for seed in range(1, seeds + 1):
+                if only_seeds and seed not in only_seeds:
+                    continue
                 config = make_train_config(
                     env_id=env_id,
                     method=variant.method,

@@ -1,10 +1,13 @@
 """The reproduction's report: every curve in one CSV, a figure per task in the paper's style, a results table.
 
 Curves are the paper's "moving window of average return": each seed's episode returns smoothed over the last
-``MOVING_WINDOW_EPISODES`` episodes, read on a common grid of env steps, then mean ± standard error over seeds.
-The table gives, per method, the final return (the mean return of the episodes that ended in the last 10 % of
-the budget) and the area under the curve (the smoothed return averaged over the budget, i.e. the area divided by
-the number of steps, in return units), each as mean ± standard error over seeds.
+``MOVING_WINDOW_EPISODES`` episodes, read on a common grid of env steps, then aggregated over seeds. The table
+gives, per method, the final return (the mean return of the episodes that ended in the last 10 % of the budget)
+and the area under the curve (the smoothed return averaged over the budget, i.e. the area divided by the number
+of steps, in return units), and the probability that ours (``implicit``) improves on each other method.
+
+Aggregates (``statistic``): ``iqm`` (the default) is the interquartile mean over seeds with a 95% stratified
+bootstrap interval (``core.reproduce.statistics``, Agarwal et al. 2021); ``mean`` is mean ± standard error.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -28,6 +32,13 @@ from core.reproduce.runner import (
     read_metrics,
     run_csv_path,
 )
+from core.reproduce.statistics import (
+    Estimate,
+    bootstrap_interval,
+    improvement_interval,
+    interquartile_mean,
+)
+from core.shaping.verdict import HelperVerdict, helper_verdict, seed_agreement
 
 MOVING_WINDOW_EPISODES = 20
 """Episodes in the moving-window mean of a curve (the window SB3 and CleanRL log)."""
@@ -35,6 +46,8 @@ GRID_POINTS = 200
 """Env-step grid on which seeds are averaged."""
 FINAL_FRACTION = 0.1
 """The final return averages the episodes that ended in this last fraction of the budget."""
+OURS = "implicit"
+"""The curve the probability of improvement is measured for."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -84,6 +97,27 @@ def curve_mean_and_standard_error(curves: np.ndarray) -> tuple[np.ndarray, np.nd
     return mean, error
 
 
+def curve_iqm_and_interval(
+    curves: np.ndarray, *, replicates: int = 1000, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """IQM over seeds at each grid point of ``[S, G]`` curves and its 95% bootstrap interval (nan ignored)."""
+    generator = np.random.default_rng(seed)
+    grid_points = curves.shape[1]
+    value, low, high = (np.full(grid_points, np.nan) for _ in range(3))
+    for column in range(grid_points):
+        finite = curves[np.isfinite(curves[:, column]), column]
+        if finite.size == 0:
+            continue
+        samples = np.sort(
+            finite[generator.integers(0, finite.size, (replicates, finite.size))], axis=1
+        )
+        cut = int(0.25 * finite.size)
+        trimmed = samples[:, cut : finite.size - cut].mean(axis=1)
+        value[column] = interquartile_mean(finite)
+        low[column], high[column] = np.percentile(trimmed, [2.5, 97.5])
+    return value, low, high
+
+
 def final_return(episodes: list[Episode], budget: int) -> float:
     """Mean return of the episodes that ended in the last ``FINAL_FRACTION`` of the budget (else the last one)."""
     if not episodes:
@@ -93,7 +127,20 @@ def final_return(episodes: list[Episode], budget: int) -> float:
 
 
 HELPER_WEIGHT_KEY = f"shaping/helper_weight_mean/{HELPER_NAME}"
+HELPER_WEIGHT_STD_KEY = f"shaping/helper_weight_std/{HELPER_NAME}"
 FLIPPED_KEY = f"shaping/helper_weight_flipped_fraction/{HELPER_NAME}"
+
+
+def run_verdict(rows: list[tuple[int, str, float]]) -> HelperVerdict | None:
+    """The helper's verdict of one run from its logged z statistics (``core.shaping.verdict``)."""
+    means = {steps: v for steps, k, v in rows if k == HELPER_WEIGHT_KEY}
+    stds = {steps: v for steps, k, v in rows if k == HELPER_WEIGHT_STD_KEY}
+    steps = sorted(means)
+    return helper_verdict(
+        [float(s) for s in steps],
+        [means[s] for s in steps],
+        [stds[s] for s in steps] if all(s in stds for s in steps) else None,
+    )
 
 
 def final_metric(rows: list[tuple[int, str, float]], key: str, budget: int) -> float:
@@ -120,6 +167,26 @@ def _format(mean: float, error: float, digits: int = 1) -> str:
     return f"{mean:.{digits}f}" if math.isnan(error) else f"{mean:.{digits}f} ± {error:.{digits}f}"
 
 
+def _aggregate(values: list[float], statistic: str, digits: int = 1) -> str:
+    """``12.3 [10.1, 14.0]`` (IQM and its interval) or ``12.3 ± 1.0`` (mean ± s.e.)."""
+    finite = [v for v in values if math.isfinite(v)]
+    if not finite:
+        return "n/a"
+    if statistic == "mean":
+        return _format(*mean_and_standard_error(finite), digits=digits)
+    return bootstrap_interval(finite).format(digits)
+
+
+def _improvement(ours: list[float], theirs: list[float]) -> Estimate | None:
+    ours_f, theirs_f = (
+        [v for v in ours if math.isfinite(v)],
+        [v for v in theirs if math.isfinite(v)],
+    )
+    if not ours_f or not theirs_f:
+        return None
+    return improvement_interval(ours_f, theirs_f)
+
+
 def write_report(
     experiment: Experiment,
     *,
@@ -127,12 +194,16 @@ def write_report(
     seeds: int | None = None,
     steps: int | None = None,
     env_ids: Sequence[str] | None = None,
+    statistic: Literal["iqm", "mean"] = "iqm",
 ) -> ReportFiles:
     """Write ``curves.csv``, ``<env_id>.png`` per task and ``results.md`` under ``<out_dir>/<experiment>``.
 
     Only runs with a CSV are reported; ``missing_runs`` counts the others. ``env_ids`` restricts the report to
-    some of the experiment's tasks.
+    some of the experiment's tasks. ``statistic`` aggregates seeds by IQM with a 95% bootstrap interval or by
+    mean ± standard error.
     """
+    if statistic not in ("iqm", "mean"):
+        raise ValueError(f"statistic must be 'iqm' or 'mean', got {statistic!r}")
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -182,7 +253,14 @@ def write_report(
         f"Budget: {budget:,} env steps per run; seeds 1..{max((s for v in loaded.values() for s, _ in v), default=0)}; "
         f"delay {experiment.delay or 'off'}. Final return: mean return of the episodes that ended in the last "
         f"{FINAL_FRACTION:.0%} of the budget. AUC: the moving-window ({MOVING_WINDOW_EPISODES} episodes) return "
-        "averaged over the budget. Both mean ± standard error over seeds.",
+        "averaged over the budget. "
+        + (
+            "Both as mean ± standard error over seeds."
+            if statistic == "mean"
+            else "Both as the interquartile mean over seeds [95% stratified bootstrap interval]; "
+            "P(ours > m): the probability that a run of ours has the higher AUC than a run of m, with its "
+            "interval (Agarwal et al. 2021)."
+        ),
         "",
     ]
     if missing:
@@ -194,29 +272,43 @@ def write_report(
         lines += [
             f"## {env_id}",
             "",
-            "| method | final return | AUC | seeds |",
-            "| --- | ---: | ---: | ---: |",
+            "| method | final return | AUC | P(ours > m), AUC | seeds |",
+            "| --- | ---: | ---: | ---: | ---: |",
         ]
+        results: dict[str, tuple[list[float], list[float], int]] = {}
         for variant in experiment.methods:
             seeds_episodes = loaded.get((env_id, variant.label), [])
             if not seeds_episodes:
                 continue
             curves = np.stack([curve_on_grid(eps, grid) for _, eps in seeds_episodes])
-            mean, error = curve_mean_and_standard_error(curves)
+            if statistic == "mean":
+                center, error = curve_mean_and_standard_error(curves)
+                low, high = center - error, center + error
+            else:
+                center, low, high = curve_iqm_and_interval(curves)
             style = "--" if variant.reference else "-"
-            (line,) = axes.plot(grid, mean, style, label=variant.label, linewidth=1.5)
-            axes.fill_between(grid, mean - error, mean + error, color=line.get_color(), alpha=0.2)
+            (line,) = axes.plot(grid, center, style, label=variant.label, linewidth=1.5)
+            axes.fill_between(grid, low, high, color=line.get_color(), alpha=0.2)
             finals = [final_return(eps, budget) for _, eps in seeds_episodes]
             areas = [float(np.nanmean(c)) if np.isfinite(c).any() else math.nan for c in curves]
+            results[variant.label] = (finals, areas, len(seeds_episodes))
+        ours = results.get(OURS)
+        for label, (finals, areas, count) in results.items():
+            improvement = (
+                _improvement(ours[1], areas) if ours is not None and label != OURS else None
+            )
             lines.append(
-                f"| {variant.label} | {_format(*mean_and_standard_error(finals))} | "
-                f"{_format(*mean_and_standard_error(areas))} | {len(seeds_episodes)} |"
+                f"| {label} | {_aggregate(finals, statistic)} | {_aggregate(areas, statistic)} | "
+                f"{improvement.format(2) if improvement else '–'} | {count} |"
             )
         lines.append("")
         lines += _helper_weight_table(experiment, env_id, metrics, budget)
         axes.set_title(f"{env_id} ({experiment.name})")
         axes.set_xlabel("env steps")
-        axes.set_ylabel(f"return (moving mean of {MOVING_WINDOW_EPISODES} episodes)")
+        axes.set_ylabel(
+            f"return (moving mean of {MOVING_WINDOW_EPISODES} episodes), "
+            + ("mean ± s.e." if statistic == "mean" else "IQM, 95% CI")
+        )
         axes.grid(alpha=0.3)
         if axes.lines:
             axes.legend(loc="best", fontsize="small")
@@ -252,19 +344,26 @@ def _helper_weight_table(
             else math.nan
             for r in runs
         ]
+        agreement = seed_agreement([v for v in (run_verdict(r) for r in runs) if v is not None])
+        verdict = (
+            f"{agreement.verdict}, {agreement.agreeing} of {agreement.seeds}" if agreement else "–"
+        )
         rows.append(
             f"| {variant.label} | {_format(*mean_and_standard_error(over_training), digits=2)} | "
             f"{_format(*mean_and_standard_error(weights), digits=2)} | "
-            f"{_format(*mean_and_standard_error(flipped), digits=2)} | {negative} of {len(runs)} |"
+            f"{_format(*mean_and_standard_error(flipped), digits=2)} | {negative} of {len(runs)} | "
+            f"{verdict} |"
         )
     if not rows:
         return []
     return [
         "Learned helper weight z (batch mean per iteration; mean ± standard error over seeds), averaged over "
-        "the whole run and over the last 10% of the budget:",
+        "the whole run and over the last 10% of the budget; the verdict (keep, fade or flip, on the last "
+        "quarter of the outer steps, docs/method.md §8) and how many seeds agree:",
         "",
-        "| method | z, whole run | z, last 10% | samples with z < 0, last 10% | seeds with z < 0, last 10% |",
-        "| --- | ---: | ---: | ---: | ---: |",
+        "| method | z, whole run | z, last 10% | samples with z < 0, last 10% | seeds with z < 0, last 10% | "
+        "verdict |",
+        "| --- | ---: | ---: | ---: | ---: | --- |",
         *rows,
         "",
     ]

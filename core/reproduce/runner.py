@@ -116,14 +116,21 @@ def run_reproduction(
     steps: int | None = None,
     ppo_overrides: Mapping[str, Any] | None = None,
     env_ids: Sequence[str] | None = None,
+    only_seeds: Sequence[int] | None = None,
 ) -> Iterator[RunProgress]:
     """Train every run of ``experiment`` that has no CSV yet, yielding progress after every PPO iteration.
 
     Closing the generator stops the current run (its envs are released; it leaves no CSV, so it is retrained
-    next time). ``env_ids`` restricts the reproduction to some of its tasks.
+    next time). ``env_ids`` restricts the reproduction to some of its tasks and ``only_seeds`` to some of its
+    seeds (processes sharing a reproduction each take their own).
     """
     runs = reproduction_runs(
-        experiment, seeds=seeds, steps=steps, ppo_overrides=ppo_overrides, env_ids=env_ids
+        experiment,
+        seeds=seeds,
+        steps=steps,
+        ppo_overrides=ppo_overrides,
+        env_ids=env_ids,
+        only_seeds=only_seeds,
     )
     for index, run in enumerate(runs):
         path = run_csv_path(out_dir, experiment, run)

@@ -1,4 +1,4 @@
-"""The paper's helper rewards as named expressions, with where each comes from (docs/method.md §8-9).
+"""The paper's helper rewards as named expressions, with where each comes from (docs/method.md §9-10).
 
 Each preset is plain text in the expression language (:mod:`core.rewards.expression`), so the UI can show it,
 a designer can edit it, and it is compiled and validated exactly like a typed helper.
@@ -35,6 +35,11 @@ LEANING_FAR_RAD = 0.1
 """``abs(theta)`` above this is "leaning far"."""
 CARTPOLE_HELPER_SIZE = 0.1
 """Size of the CartPole penalties and bonus: the paper's -0.1, a tenth of CartPole's +1 per step."""
+PD_PUSH = "theta + 0.5 * theta_dot"
+"""The push of a PD controller on the pole: right when positive. As a policy it balances CartPole-v1 for 500
+steps (10 of 10 episodes, measured)."""
+RANDOM_FUNCTION = "sign(sin(97.3 * x + 53.1 * x_dot + 311.7 * theta + 71.9 * theta_dot))"
+"""A fixed, deterministic function of the CartPole state in {-1, 1} that carries no information about r_p."""
 
 TORQUE_WEIGHTS: Mapping[str, float] = MappingProxyType(
     {"Hopper-v5": 1.0, "HalfCheetah-v5": 1.0, "Walker2d-v5": 1.0}
@@ -42,7 +47,7 @@ TORQUE_WEIGHTS: Mapping[str, float] = MappingProxyType(
 """w of the torque helper w * (0.25 - mean(abs(action))) per task.
 
 The paper (Sec. 4.2) takes the helper from Tessler et al. (2019) through Hu et al. (2020) and only says w is
-task-specific; docs/method.md §9 asks for w "of the order of the per-step primary reward". All three tasks have
+task-specific; docs/method.md §10 asks for w "of the order of the per-step primary reward". All three tasks have
 actions in [-1, 1]^L, so 0.25 - mean|a| lies in [-0.75, 0.25] and is -0.25 per step under a uniformly random
 policy. Their primary rewards per step, measured under random actions (3,000 steps, seed 0), are
 0.82 ± 0.54 (Hopper-v5), -0.28 ± 0.66 (HalfCheetah-v5) and 0.08 ± 0.59 (Walker2d-v5); Hopper's and
@@ -96,7 +101,7 @@ _PRESETS = (
         provenance=(
             "Paper Sec. 4.1, harmful helper: '-0.1 when the deviation angle of the pole becomes small'. "
             "The 0.05 rad threshold is ours (see the presets module docstring). Expected outcome: the "
-            "learned weight z turns negative (docs/method.md §8)."
+            "learned weight z turns negative (docs/method.md §9)."
         ),
     ),
     HelperPreset(
@@ -105,7 +110,7 @@ _PRESETS = (
         env_ids=CARTPOLE_ENV_IDS,
         description="+0.1 on every step the pole is near upright (|theta| < 0.05 rad): agrees with r_p.",
         provenance=(
-            "A control (docs/method.md §8): the harmful helper with its sign flipped. Expected "
+            "A control (docs/method.md §9): the harmful helper with its sign flipped. Expected "
             "outcome: z stays above 1."
         ),
     ),
@@ -115,7 +120,7 @@ _PRESETS = (
         env_ids=CARTPOLE_ENV_IDS,
         description="-0.1 on every step the pole leans far (|theta| > 0.1 rad): a penalty that agrees with r_p.",
         provenance=(
-            "A control (docs/method.md §8): a helpful penalty, so that an estimator biased toward "
+            "A control (docs/method.md §9): a helpful penalty, so that an estimator biased toward "
             "flipping every penalty is caught. Expected outcome: z stays positive. The 0.1 rad threshold "
             "is ours (see the presets module docstring)."
         ),
@@ -138,6 +143,52 @@ _PRESETS = (
         description="A uniform draw in [-1, 1] on every step, for any environment.",
         provenance="Paper Sec. 4.1's random helper, offered on every listed environment.",
     ),
+    HelperPreset(
+        name="cartpole_harmful_pd",
+        expression=f"-1 * (action[0] == ({PD_PUSH} > 0))",
+        env_ids=("CartPole-v1",),
+        description="-1 whenever the agent pushes the way a PD controller on theta and theta_dot would: "
+        "strongly harmful, since that controller balances.",
+        provenance=(
+            "BARFI's harmful-helper test (Gupta et al. 2023), as the truthful-weights issue states it. The "
+            f"PD controller pushes right when {PD_PUSH} > 0; as a policy it balances CartPole-v1 for 500 "
+            "steps in 10 of 10 episodes (measured). Naive shaping with it pays +1 per step for the wrong "
+            "push and 0 for the right one. Expected outcome: flipped, or at least turned off."
+        ),
+    ),
+    HelperPreset(
+        name="continuous_cartpole_harmful_pd",
+        expression=f"-1 * (action[0] * ({PD_PUSH}) > 0)",
+        env_ids=("ContinuousCartPole-v0",),
+        description="-1 whenever the push has the sign a PD controller on theta and theta_dot would give.",
+        provenance="The continuous form of cartpole_harmful_pd: the action's sign is the push's direction.",
+    ),
+    HelperPreset(
+        name="cartpole_random_function",
+        expression=RANDOM_FUNCTION,
+        env_ids=CARTPOLE_ENV_IDS,
+        description="A fixed pseudo-random function of the state, +1 or -1: no information about r_p, but "
+        "the same value in the same state (unlike rand()).",
+        provenance=(
+            "The truthful-weights issue's random helper: a fixed random function of the state, not fresh "
+            "noise each step. High-frequency sines of the state variables. Expected outcome: z fades "
+            "toward 0."
+        ),
+    ),
+    HelperPreset(
+        name="constant_plus",
+        expression="0.5",
+        env_ids=CARTPOLE_ENV_IDS,
+        description="+0.5 on every step: on CartPole, where r_p = 1 per step, only a rescaling of r_p.",
+        provenance="A scale-only control of the truthful-weights issue. Expected outcome: z stays near 1.",
+    ),
+    HelperPreset(
+        name="constant_minus",
+        expression="-0.5",
+        env_ids=CARTPOLE_ENV_IDS,
+        description="-0.5 on every step: on CartPole only a rescaling of r_p (every reward becomes 0.5).",
+        provenance="A scale-only control of the truthful-weights issue. Expected outcome: z stays near 1.",
+    ),
     _torque_preset("hopper", "Hopper-v5"),
     _torque_preset("halfcheetah", "HalfCheetah-v5"),
     _torque_preset("walker2d", "Walker2d-v5"),
@@ -146,6 +197,7 @@ _PRESETS = (
 HELPER_PRESETS: Mapping[str, HelperPreset] = MappingProxyType(
     {preset.name: preset for preset in _PRESETS}
 )
-"""The paper's helpers by name: ``cartpole_harmful``, ``cartpole_helpful_bonus``,
-``cartpole_helpful_penalty``, ``cartpole_random``, ``random``, ``torque_hopper``, ``torque_halfcheetah``,
-``torque_walker2d``."""
+"""The paper's helpers, and the helpers of known value, by name: ``cartpole_harmful``,
+``cartpole_helpful_bonus``, ``cartpole_helpful_penalty``, ``cartpole_random``, ``random``,
+``cartpole_harmful_pd``, ``continuous_cartpole_harmful_pd``, ``cartpole_random_function``, ``constant_plus``,
+``constant_minus``, ``torque_hopper``, ``torque_halfcheetah``, ``torque_walker2d``."""

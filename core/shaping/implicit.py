@@ -29,11 +29,11 @@ SolverName = Literal["exact", "cg", "neumann", "identity"]
 DEFAULT_CG_ITERATIONS = 10
 """TRPO's conjugate-gradient budget (Schulman et al. 2015; SB3's TRPO uses 15)."""
 DEFAULT_DAMPING = 0.1
-"""TRPO's cg_damping, on a curvature of order 1 (docs/method.md §9: −H eigenvalues measured in [−2.7, 3.9])."""
+"""TRPO's cg_damping, on a curvature of order 1 (docs/method.md §10: −H eigenvalues measured in [−2.7, 3.9])."""
 DEFAULT_TOLERANCE = 1e-10
 """Relative residual ‖r‖/‖b‖ at which CG stops early; small so the iteration budget normally decides."""
 DEFAULT_NEUMANN_ALPHA = 1e-3
-"""BARFI's step size. With K = 5 this is ≈ 6α·b, i.e. the identity direction (docs/method.md §9)."""
+"""BARFI's step size. With K = 5 this is ≈ 6α·b, i.e. the identity direction (docs/method.md §10)."""
 DEFAULT_NEUMANN_TERMS = 5
 """BARFI's K: u = α Σ_{j=0..K} (I − αA)^j b uses K + 1 terms."""
 DEFAULT_IDENTITY_ALPHA = 1.0
@@ -346,7 +346,7 @@ def neumann_series(
 
     Converges to (A + δI)⁻¹ b as K → ∞ only when 0 < α λ < 2 for every eigenvalue λ of A + δI; it diverges
     geometrically along negative-curvature directions. With BARFI's α = 1e-3, K = 5 it is ≈ 6α b, the identity
-    direction: check the logged cosine before crediting curvature (docs/method.md §9).
+    direction: check the logged cosine before crediting curvature (docs/method.md §10).
 
     The residual is exact and free: b − (A + δI)u = (I − α(A + δI))^{K+1} b, the next term of the series.
     ``negative_curvature`` is set if some series term pⱼ has pⱼᵀ(A + δI)pⱼ ≤ 0 (a free by-product of the
@@ -457,7 +457,7 @@ def implicit_gradient(
         solve: a ``LinearSolver`` (``make_linear_solver(...)``), so the solver is a hyperparameter.
         direct_gradients: ∂J/∂φ at fixed θ (e.g. the regulariser of Eq. (5)), added per φ tensor.
         compare_with_identity: also compute g_pᵀB (one extra mixed product) and log the cosine between it and
-            the implicit meta-gradient: ≈ 1 means the curvature changed nothing (docs/method.md §9).
+            the implicit meta-gradient: ≈ 1 means the curvature changed nothing (docs/method.md §10).
 
     Returns:
         ``ImplicitGradient`` with the ascent gradients per φ tensor, the solve, and a stats dict.

@@ -34,6 +34,11 @@ from core.shaping.reward_model import RewardModel, bonus_reward_statistics, help
 
 SolverChoice = Literal["fisher", "cg", "neumann", "identity"]
 
+HELPER_WEIGHT_ADAM_EPS = 1e-6
+"""Adam's ε for the weights z̄: the meta-gradient is float32 arithmetic on standardised O(1) quantities, so a
+dJ/dz̄ below about 1e-6 is rounding (a helper that only rescales r_p measures 1e-10 to 5e-8), and Adam with its
+default ε = 1e-8 would turn such noise into full steps. Real evidence on CartPole is 1e-5 to 1e-1."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class ImplicitShapingConfig:
@@ -61,6 +66,8 @@ class ImplicitShapingConfig:
     """Adam step size of the reward networks (the state-dependent part of z_phi, f_phi, gamma_phi)."""
     helper_weight_learning_rate: float = 0.1
     """Adam step size of each helper's weight z-bar (the number the verdict reads)."""
+    helper_weight_momentum: float = 0.0
+    """Adam's beta1 for z-bar: 0 moves z-bar only on the evidence of the current outer step (with momentum it keeps moving after the evidence stops)."""
     state_dependent_weights: bool = False
     """Let z_phi vary over states and actions around z-bar (z = z-bar + delta(s, a) - mean delta); off: one weight per helper, which keeps a helper that only rescales r_p exactly at its weight (docs/method.md)."""
     state_dependence_penalty: float = 0.01
@@ -122,6 +129,10 @@ class ImplicitShapingConfig:
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 <= self.helper_weight_momentum < 1:
+            raise ValueError(
+                f"helper_weight_momentum must be in [0, 1), got {self.helper_weight_momentum}"
+            )
         if self.mode == "shaping" and not (
             self.learn_helper_weights or self.learn_bonus or self.learn_gamma
         ):
@@ -172,7 +183,14 @@ class ImplicitShaping(RewardTransform):
         base = self.reward_model.helper_weight_base
         groups = [{"params": [p for p in self.phi if p is not base]}]
         if base is not None:
-            groups.append({"params": [base], "lr": config.helper_weight_learning_rate})
+            groups.append(
+                {
+                    "params": [base],
+                    "lr": config.helper_weight_learning_rate,
+                    "betas": (config.helper_weight_momentum, 0.999),
+                    "eps": HELPER_WEIGHT_ADAM_EPS,
+                }
+            )
         self.optimizer = (
             torch.optim.Adam([g for g in groups if g["params"]], lr=config.outer_learning_rate)
             if self.phi

@@ -14,6 +14,7 @@ import {
   differingKeys,
   finalValue,
   groupRuns,
+  iqmInterval,
   meanAndStandardError,
   normalizedAreaUnderCurve,
   seedAgreement,
@@ -122,6 +123,7 @@ class ComparePage {
     this.metric = query.get("metric") || METRICS[0][0];
     this.smoothing = query.has("smoothing") ? Number(query.get("smoothing")) : 0.6;
     this.showRuns = query.get("individual") !== "0";
+    this.statistic = query.get("statistic") === "mean" ? "mean" : "iqm";
     this.series = new Map(); // run id -> {steps, values}
     this.loaded = false;
     this.destroyed = false;
@@ -233,6 +235,18 @@ class ComparePage {
       this.scheduleRedraw();
     });
     this.smoothingInput.addEventListener("change", () => this.syncUrl());
+    this.statisticSelect = h(
+      "select",
+      { id: "compare-statistic" },
+      h("option", { value: "iqm" }, "IQM [95% CI]"),
+      h("option", { value: "mean" }, "mean ± s.e."),
+    );
+    this.statisticSelect.value = this.statistic;
+    this.statisticSelect.addEventListener("change", () => {
+      this.statistic = this.statisticSelect.value;
+      this.syncUrl();
+      this.scheduleRedraw();
+    });
     this.showRunsBox = h("input", { id: "compare-individual", type: "checkbox", checked: this.showRuns });
     this.showRunsBox.addEventListener("change", () => {
       this.showRuns = this.showRunsBox.checked;
@@ -274,6 +288,7 @@ class ComparePage {
         h("fieldset", { class: "group-by" }, h("legend", {}, "Group by"), h("div", { class: "check-list" }, groupBoxes)),
         h("div", { class: "field" }, h("label", { for: "compare-smoothing" }, "Smoothing"), h("div", { class: "inline" }, this.smoothingInput, this.smoothingValue)),
         h("div", { class: "field" }, h("label", { class: "check", for: "compare-individual" }, this.showRunsBox, " Show individual runs")),
+        field("Statistic", this.statisticSelect),
       ),
       h(
         "section",
@@ -326,6 +341,7 @@ class ComparePage {
       smoothing: String(this.smoothing),
     });
     if (!this.showRuns) params.set("individual", "0");
+    if (this.statistic === "mean") params.set("statistic", "mean");
     history.replaceState(null, "", `#/compare?${params.toString()}`);
   }
 
@@ -400,7 +416,13 @@ class ComparePage {
       }
       const finals = curves.map((c) => finalValue(c.raw, FINAL_POINTS));
       const aucs = curves.map((c) => normalizedAreaUnderCurve(c.steps, c.raw));
-      summaries.push({ group, color, final: meanAndStandardError(finals), auc: meanAndStandardError(aucs), seeds: group.runs.map((r) => r.seed) });
+      summaries.push({
+        group,
+        color,
+        final: this.statistic === "mean" ? meanAndStandardError(finals) : iqmInterval(finals),
+        auc: this.statistic === "mean" ? meanAndStandardError(aucs) : iqmInterval(aucs),
+        seeds: group.runs.map((r) => r.seed),
+      });
       curves.forEach((c, i) => perRun.push({ run: c.run, group, color, final: finals[i], auc: aucs[i], points: c.steps.length }));
     });
     this.drawChart(lines);
@@ -446,7 +468,14 @@ class ComparePage {
   }
 
   renderSummary(summaries) {
-    const pm = (stat) => (stat.n === 0 ? "–" : Number.isFinite(stat.se) ? `${formatValue(stat.mean)} ± ${formatValue(stat.se, 2)}` : formatValue(stat.mean));
+    const iqm = this.statistic === "iqm";
+    const pm = (stat) => {
+      if (stat.n === 0) return "–";
+      if (iqm) return stat.n > 1 ? `${formatValue(stat.value)} [${formatValue(stat.low)}, ${formatValue(stat.high)}]` : formatValue(stat.value);
+      return Number.isFinite(stat.se) ? `${formatValue(stat.mean)} ± ${formatValue(stat.se, 2)}` : formatValue(stat.mean);
+    };
+    const over = iqm ? "the interquartile mean over runs with its 95% bootstrap interval" : "mean ± standard error over runs";
+    const label = iqm ? "IQM [95% CI]" : "mean ± s.e.";
     setChildren(
       this.summaryHost,
       h(
@@ -461,8 +490,8 @@ class ComparePage {
             h("th", { scope: "col" }, "Group"),
             h("th", { scope: "col", class: "numeric" }, "Runs"),
             h("th", { scope: "col" }, "Seeds"),
-            h("th", { scope: "col", class: "numeric", title: `Mean of each run's last ${FINAL_POINTS} points, then mean ± standard error over runs` }, "Final (mean ± s.e.)"),
-            h("th", { scope: "col", class: "numeric", title: "Area under each run's curve divided by the steps it spans (the curve's average), then mean ± standard error over runs" }, "AUC / steps (mean ± s.e.)"),
+            h("th", { scope: "col", class: "numeric", title: `Mean of each run's last ${FINAL_POINTS} points, then ${over}` }, `Final (${label})`),
+            h("th", { scope: "col", class: "numeric", title: `Area under each run's curve divided by the steps it spans (the curve's average), then ${over}` }, `AUC / steps (${label})`),
           ),
         ),
         h(
@@ -481,7 +510,14 @@ class ComparePage {
           ),
         ),
       ),
-      h("p", { class: "muted small" }, `Final: mean of each run's last ${FINAL_POINTS} raw points. AUC: trapezoidal area under the raw curve divided by the env steps it spans. s.e.: standard error over the group's runs (n − 1 in the variance).`),
+      h(
+        "p",
+        { class: "muted small" },
+        `Final: mean of each run's last ${FINAL_POINTS} raw points. AUC: trapezoidal area under the raw curve divided by the env steps it spans. `,
+        iqm
+          ? "IQM: the mean of the middle 50% of the group's runs (robust to one outlier seed); the interval is the 2.5-97.5 percentile of the IQM over 2,000 bootstrap resamples of the runs (Agarwal et al. 2021)."
+          : "s.e.: standard error over the group's runs (n − 1 in the variance).",
+      ),
     );
   }
 

@@ -3,7 +3,6 @@
 import pytest
 
 import core
-from app.presets import EXPERIMENTS, PRESET_METHODS
 
 pytestmark = pytest.mark.all_stores
 
@@ -49,23 +48,44 @@ def test_methods_list_every_hyperparameter_with_default_type_doc_and_group(clien
     assert hidden["default"] == [64, 64]
 
 
-def test_presets_cover_the_papers_experiments_with_registered_methods_only(client):
+def test_presets_are_cores_experiments_curve_by_curve(client):
     body = client.get("/api/presets").json()
     assert body["count"] == len(body["data"]) > 0
-    experiments = {p["experiment"] for p in body["data"]}
-    assert experiments == {e.id for e in EXPERIMENTS}
-    methods = {p["run"]["method"] for p in body["data"]}
-    assert methods == {m for m in PRESET_METHODS if m in core.METHODS}
-    envs = {p["run"]["env"] for p in body["data"]}
-    assert {
-        "CartPole-v1",
-        "ContinuousCartPole-v0",
-        "Hopper-v5",
-        "HalfCheetah-v5",
-        "Walker2d-v5",
-    } <= envs
+    by_id = {p["id"]: p for p in body["data"]}
+    for experiment in core.EXPERIMENTS.values():
+        for label, config in core.reproduction_configs(experiment, seeds=1):
+            name, env_id, curve, _seed = label.split("/")
+            preset = by_id[f"{name}/{env_id}/{curve}"]
+            run = preset["run"]
+            # What the figure trains: the same env, method, helper, delay, budget and hyperparameters.
+            assert (run["env"], run["method"], run["delay"], run["total_steps"]) == (
+                config.env_id,
+                config.method,
+                config.delay,
+                config.total_steps,
+            )
+            assert [h["expression"] for h in run["helpers"]] == [
+                h.expression for h in config.helpers
+            ]
+            rebuilt = core.make_train_config(
+                env_id=run["env"],
+                method=run["method"],
+                total_steps=run["total_steps"],
+                delay=run["delay"],
+                hyperparameters={
+                    k: tuple(v) if isinstance(v, list) else v for k, v in run["config"].items()
+                },
+            )
+            assert rebuilt.ppo == config.ppo, preset["id"]
+            assert rebuilt.method_config == config.method_config, preset["id"]
     delayed = [p for p in body["data"] if p["experiment"] == "mujoco-delayed"]
-    assert delayed and all(p["run"]["delay"] == 20 for p in delayed)
+    assert delayed and all(p["run"]["delay"] == 20 and not p["run"]["helpers"] for p in delayed)
+    assert {
+        p["run"]["config"].get("mode") for p in delayed if p["run"]["method"] == "implicit"
+    } == {
+        "intrinsic",
+        "intrinsic_only",
+    }
 
 
 def test_every_preset_is_a_run_body_the_api_accepts(client, fake_runner):

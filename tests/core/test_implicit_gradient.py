@@ -324,7 +324,7 @@ def test_bandit_cheap_solvers_agree_in_sign_for_the_helper_weight(solver: str) -
     cheap = flatten_tensors(result.phi_gradients)
     assert torch.sign(cheap[0]) == torch.sign(exact[0]) != 0
     assert cosine_similarity(cheap, exact) > 0.0
-    # BARFI's α = 1e-3, K = 5 is the identity direction up to O(α): the warning of docs/method.md §9.
+    # BARFI's α = 1e-3, K = 5 is the identity direction up to O(α): the warning of docs/method.md §10.
     assert result.stats["cosine_to_identity"] == pytest.approx(1.0, abs=1e-2)
 
 

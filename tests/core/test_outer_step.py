@@ -172,9 +172,9 @@ def _bias_meta_gradient(transform: ImplicitShaping, agent: ActorCritic, batch) -
 
 
 def test_a_helper_that_only_rescales_r_p_gets_no_push_along_a_uniform_change_of_z():
-    # r_h = 0.5 r_p sample by sample, and z uniform over states (δ = 0): then r_φ = (1 + 0.5 z̄) r_p, and a change
-    # of z̄ only rescales the whole reward, which PPO's update ignores. (With δ ≠ 0 it would not be a rescale:
-    # that coupling is what the state-dependence penalty prices.)
+    # r_h = 0.5 r_p sample by sample, and z the same in every state (the default): then r_φ = (1 + 0.5 z̄) r_p,
+    # and a change of z̄ only rescales the whole reward, which PPO's update ignores. (With a state-dependent z
+    # it would not be a rescale: docs/method.md §7.)
     generator = torch.Generator().manual_seed(5)
     primary = torch.rand(STEPS, ENVS, generator=generator, dtype=DTYPE) + 0.5
     results = {}
@@ -185,9 +185,9 @@ def test_a_helper_that_only_rescales_r_p_gets_no_push_along_a_uniform_change_of_
     ):
         agent, _, batch, transform = _setup(helper=helper.unsqueeze(-1), outer_surrogate=surrogate)
         batch = dataclasses.replace(batch, primary_rewards=primary)
-        with torch.no_grad():
-            transform.reward_model.helper_weight_net[-1].weight.zero_()
-            transform.reward_model.helper_weight_net[-1].bias.zero_()
+        assert (
+            transform.reward_model.helper_weight_net is None
+        )  # the default: one weight per helper
         results[name] = _bias_meta_gradient(transform, agent, batch)
     assert results["rescale"] < 1e-10
     assert results["rescale_raw"] > 1e-4
@@ -283,3 +283,41 @@ def test_retired_hyperparameters_are_refused_with_the_reason():
             total_steps=100,
             hyperparameters={"primary_critic_steps": 5},
         )
+
+
+def _step_on(transform: ImplicitShaping, ascent: float) -> None:
+    """One ascent step with the given meta-gradient on z̄ and zero on everything else."""
+    gradients = [
+        torch.full_like(p, ascent)
+        if p is transform.reward_model.helper_weight_base
+        else torch.zeros_like(p)
+        for p in transform.phi
+    ]
+    result = implicit.ImplicitGradient(
+        phi_gradients=gradients,
+        solve=implicit.LinearSolve(
+            solution=torch.zeros(1), residual_norm=0.0, iterations=0, negative_curvature=False
+        ),
+        stats={
+            "meta_gradient_norm": abs(ascent),
+            "u_norm": 0.0,
+            "outer_gradient_norm": 0.0,
+            "iterations": 0.0,
+            "negative_curvature": 0.0,
+        },
+    )
+    transform._ascend(result, torch.zeros(()))
+
+
+@pytest.mark.parametrize(("momentum", "moves"), [(0.0, False), (0.9, True)])
+def test_without_momentum_the_weight_stops_when_the_evidence_stops(momentum, moves):
+    _, _, _, transform = _setup(helper_weight_momentum=momentum, outer_max_grad_norm=0.0)
+    base = transform.reward_model.helper_weight_base
+    before = base.detach().clone()
+    _step_on(transform, -1e-2)  # evidence against the helper: z̄ falls by the step size
+    after_evidence = base.detach().clone()
+    torch.testing.assert_close(
+        after_evidence, before - transform.config.helper_weight_learning_rate, rtol=0, atol=1e-4
+    )
+    _step_on(transform, 0.0)  # no evidence
+    assert torch.equal(base.detach(), after_evidence) is not moves

@@ -103,7 +103,7 @@ def test_z_is_its_base_weight_plus_a_deviation_centred_over_the_batch() -> None:
     torch.testing.assert_close(
         weights.mean(0), model.helper_weight_base.detach(), rtol=0, atol=1e-12
     )
-    assert float(weights.std(0).min()) > 0.1  # and z does vary over states
+    assert float(weights.detach().std(0).min()) > 0.1  # and z does vary over states
     deviation = model.helper_weight_net(model._inputs(obs, action))
     torch.testing.assert_close(
         weights,

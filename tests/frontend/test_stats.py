@@ -324,3 +324,31 @@ def test_seed_agreement_matches_core():
     assert one("seedAgreement", [], BANDS) is None
     single = one("seedAgreement", [{"verdict": "keep", "weight": 0.9}], BANDS)
     assert single["standardError"] == 0 and single["agreeing"] == 1
+
+
+# --- interquartile mean and its interval ----------------------------------------------------------------------
+
+
+def test_interquartile_mean_matches_core():
+    from core.reproduce.statistics import interquartile_mean
+
+    samples = [[1.0, 2.0], [5.0, 1.0, 9.0, -3.0, 4.0], [100.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, -50.0]]
+    got = call(*(("interquartileMean", [s]) for s in samples))
+    assert got == pytest.approx([interquartile_mean(s) for s in samples])
+    assert math.isnan(one("interquartileMean", [[None, "NaN"]]))
+
+
+def test_iqm_interval_matches_core_within_resampling_noise():
+    from core.reproduce.statistics import bootstrap_interval
+
+    values = list(np.random.default_rng(3).gamma(2.0, 10.0, size=10))
+    ours = one("iqmInterval", values, {"replicates": 4000})
+    reference = bootstrap_interval(values, replicates=4000)
+    width = reference.high - reference.low
+    assert ours["value"] == pytest.approx(reference.value)
+    assert ours["low"] == pytest.approx(reference.low, abs=0.1 * width)
+    assert ours["high"] == pytest.approx(reference.high, abs=0.1 * width)
+    assert ours["n"] == 10
+    assert one("iqmInterval", values, {"replicates": 500}) == one(
+        "iqmInterval", values, {"replicates": 500}
+    )
