@@ -29,6 +29,7 @@ from core import (
     RunProgress,
     TrainConfig,
     describe_hyperparameters,
+    helper_verdict,
     list_env_ids,
     make_train_config,
     run_reproduction,
@@ -193,6 +194,7 @@ def _run_train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
     latest_return = float("nan")
     summary: dict[str, float] = {}
     env_steps = 0
+    weights = _HelperWeightLog([h.name for h in config.helpers])
     with tqdm(
         total=config.total_steps, unit="step", unit_scale=True, dynamic_ncols=True, file=sys.stderr
     ) as bar:
@@ -209,6 +211,7 @@ def _run_train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
                         }
                     )
                     env_steps = event.env_steps
+                    weights.observe(event)
                 elif isinstance(event, CheckpointSaved):
                     bar.write(f"checkpoint saved: {event.path}")
                 elif isinstance(event, RunFinished):
@@ -245,7 +248,39 @@ def _run_train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
         f"({summary.get('time/steps_per_second', 0.0):.0f} steps/s), "
         f"mean return of the last 20 episodes {final:.1f}{recorded}"
     )
+    for line in weights.verdict_lines(batch_size=config.ppo.batch_size):
+        print(line)
     return 0
+
+
+class _HelperWeightLog:
+    """Each helper's logged weight z over the run, for the verdict lines of the summary."""
+
+    def __init__(self, names: Sequence[str]) -> None:
+        self.series: dict[str, tuple[list[float], list[float], list[float]]] = {
+            name: ([], [], []) for name in names
+        }
+
+    def observe(self, event: Metrics) -> None:
+        for name, (steps, means, stds) in self.series.items():
+            mean = event.values.get(f"shaping/helper_weight_mean/{name}")
+            if mean is not None:
+                steps.append(float(event.env_steps))
+                means.append(mean)
+                stds.append(event.values.get(f"shaping/helper_weight_std/{name}", 0.0))
+
+    def verdict_lines(self, *, batch_size: int) -> list[str]:
+        """``helper upright: flip (z -0.82, 95% interval [-0.95, -0.70], 97% confident)`` per helper."""
+        lines = []
+        for name, (steps, means, stds) in self.series.items():
+            verdict = helper_verdict(steps, means, stds, batch_size=batch_size)
+            if verdict is not None:
+                low, high = verdict.interval
+                lines.append(
+                    f"helper {name}: {verdict.verdict} (z {verdict.weight:+.2f}, 95% interval "
+                    f"[{low:+.2f}, {high:+.2f}], {verdict.confidence:.0%} confident)"
+                )
+        return lines
 
 
 def _settings(**overrides: Any) -> Settings:

@@ -95,3 +95,28 @@ def test_another_methods_hyperparameter_is_a_usage_error(capsys):
         main(["train", "--method", "ppo", "--solver", "cg", "--no-record"])
     assert exit_info.value.code == 2
     assert "unknown hyperparameter(s) for method 'ppo': solver" in capsys.readouterr().err
+
+
+def test_the_summary_gives_each_helpers_verdict(capsys):
+    code = main(
+        [
+            "train",
+            "--env",
+            "CartPole-v1",
+            "--method",
+            "implicit",
+            "--steps",
+            "1024",
+            "--num-steps",
+            "128",
+            "--num-minibatches",
+            "2",
+            "--helper",
+            "constant=0.5",
+            "--no-record",
+        ]
+    )
+    assert code == 0
+    out = capsys.readouterr().out
+    # A helper that only rescales CartPole's reward keeps its weight exactly.
+    assert "helper constant: keep (z +1.00, 95% interval [+1.00, +1.00], 100% confident)" in out

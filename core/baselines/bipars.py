@@ -35,7 +35,7 @@ class BiparsConfig:
     helper_weight_learning_rate: float = _IMPLICIT_DEFAULTS.helper_weight_learning_rate
     """Adam step size of each helper's weight z-bar (the number the verdict reads)."""
     helper_weight_momentum: float = _IMPLICIT_DEFAULTS.helper_weight_momentum
-    """Adam's beta1 for z-bar: 0 moves z-bar only on the evidence of the current outer step (with momentum it keeps moving after the evidence stops)."""
+    """Adam's beta1 for z-bar (0.9 measured best, docs/helper_truth.md); 0 moves z-bar only on the current outer step's evidence, while with momentum it coasts for about ten steps after the evidence stops."""
     state_dependent_weights: bool = _IMPLICIT_DEFAULTS.state_dependent_weights
     """Let z_phi vary over states and actions around z-bar (z = z-bar + delta(s, a) - mean delta); off: one weight per helper, which keeps a helper that only rescales r_p exactly at its weight (docs/method.md)."""
     state_dependence_penalty: float = _IMPLICIT_DEFAULTS.state_dependence_penalty

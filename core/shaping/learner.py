@@ -44,14 +44,14 @@ default ε = 1e-8 would turn such noise into full steps. Real evidence on CartPo
 class ImplicitShapingConfig:
     """Bi-level reward learning with implicit gradients (the paper; docs/method.md).
 
-    Defaults: the outer learning rate and gradient clip come from the sweep over seeds in docs/method.md; CG
-    budget and damping are TRPO's.
+    Defaults: the weights' step size and momentum come from a sweep over seeds (docs/helper_truth.md); one
+    weight per helper (docs/method.md §7); CG budget and damping are TRPO's.
     """
 
     mode: Literal["shaping", "intrinsic", "intrinsic_only"] = "shaping"
     """shaping: r_p + z·r_h (+ f); intrinsic: r_p + f with no helpers (LIRPG's setting); intrinsic_only: f alone."""
     learn_helper_weights: bool = True
-    """Learn z_phi(s, a), one weight per helper (else z = 1)."""
+    """Learn z_phi, the weight of each helper (else z = 1)."""
     learn_bonus: bool = False
     """Learn the additive reward f_phi(s, a) (forced on in the intrinsic modes)."""
     learn_gamma: bool = False
@@ -66,8 +66,8 @@ class ImplicitShapingConfig:
     """Adam step size of the reward networks (the state-dependent part of z_phi, f_phi, gamma_phi)."""
     helper_weight_learning_rate: float = 0.1
     """Adam step size of each helper's weight z-bar (the number the verdict reads)."""
-    helper_weight_momentum: float = 0.0
-    """Adam's beta1 for z-bar: 0 moves z-bar only on the evidence of the current outer step (with momentum it keeps moving after the evidence stops)."""
+    helper_weight_momentum: float = 0.9
+    """Adam's beta1 for z-bar (0.9 measured best, docs/helper_truth.md); 0 moves z-bar only on the current outer step's evidence, while with momentum it coasts for about ten steps after the evidence stops."""
     state_dependent_weights: bool = False
     """Let z_phi vary over states and actions around z-bar (z = z-bar + delta(s, a) - mean delta); off: one weight per helper, which keeps a helper that only rescales r_p exactly at its weight (docs/method.md)."""
     state_dependence_penalty: float = 0.01
@@ -490,7 +490,8 @@ class ImplicitShaping(RewardTransform):
                 terms["helper_weight"] = self.reward_model.helper_weights(
                     batch.obs, action, centre="stored"
                 )
-        return terms
+        # A view of z̄ made under no_grad still shares the parameter's requires_grad: hand out plain values.
+        return {name: term.detach() for name, term in terms.items()}
 
     def state_dict(self) -> dict[str, Any]:
         return {
