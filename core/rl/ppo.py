@@ -41,13 +41,19 @@ def value_loss(
     old_values: torch.Tensor,
     returns: torch.Tensor,
     clip_coef: float | None,
+    per_column: bool = False,
 ) -> torch.Tensor:
-    """½ mean (V − R)², or with clipping ½ mean max((V − R)², (V_old + clip(V − V_old, −ε, ε) − R)²)."""
+    """½ mean (V − R)², or with clipping ½ mean max((V − R)², (V_old + clip(V − V_old, −ε, ε) − R)²).
+
+    ``per_column``: ``[B, H]`` inputs (several value heads) give the ``[H]`` losses, one per head.
+    """
     unclipped = (values - returns).pow(2)
     if clip_coef is None:
-        return 0.5 * unclipped.mean()
-    clipped_values = old_values + (values - old_values).clamp(-clip_coef, clip_coef)
-    return 0.5 * torch.max(unclipped, (clipped_values - returns).pow(2)).mean()
+        squares = unclipped
+    else:
+        clipped_values = old_values + (values - old_values).clamp(-clip_coef, clip_coef)
+        squares = torch.max(unclipped, (clipped_values - returns).pow(2))
+    return 0.5 * (squares.mean(0) if per_column else squares.mean())
 
 
 class PPOBatch(NamedTuple):
@@ -79,6 +85,12 @@ def ppo_update(
     params = [p for p in agent.parameters() if p.requires_grad]
     vclip = config.clip_coef if config.clip_value_loss else None
     primary = batch.primary_returns is not None and batch.primary_values is not None
+    if primary:
+        # Both heads' targets side by side, so one value loss per minibatch serves the two of them.
+        assert batch.primary_values is not None
+        assert batch.primary_returns is not None
+        old_values = torch.stack([batch.values, batch.primary_values], dim=-1)
+        returns = torch.stack([batch.returns, batch.primary_returns], dim=-1)
     stats = torch.zeros(6)
     num_minibatches = 0
     for _epoch in range(config.num_epochs):
@@ -98,27 +110,27 @@ def ppo_update(
                 advantages=adv,
                 clip_coef=config.clip_coef,
             )
-            values = agent.values(batch.obs[idx])
-            v_loss = value_loss(
-                values=values[:, 0],
-                old_values=batch.values[idx],
-                returns=batch.returns[idx],
-                clip_coef=vclip,
-            )
-            primary_loss = torch.zeros(())
             if primary:
-                assert batch.primary_values is not None
-                assert batch.primary_returns is not None
-                primary_loss = value_loss(
-                    values=values[:, 1],
-                    old_values=batch.primary_values[idx],
-                    returns=batch.primary_returns[idx],
+                per_head = value_loss(
+                    values=agent.values(batch.obs[idx]),
+                    old_values=old_values[idx],
+                    returns=returns[idx],
+                    clip_coef=vclip,
+                    per_column=True,
+                )
+                v_loss, primary_loss = per_head[0], per_head[1]
+                value_term = per_head.sum()
+            else:
+                v_loss = value_loss(
+                    values=agent.value(batch.obs[idx]),
+                    old_values=batch.values[idx],
+                    returns=batch.returns[idx],
                     clip_coef=vclip,
                 )
+                primary_loss = torch.zeros(())
+                value_term = v_loss
             entropy_mean = entropy.mean()
-            loss = (
-                pg_loss - config.ent_coef * entropy_mean + config.vf_coef * (v_loss + primary_loss)
-            )
+            loss = pg_loss - config.ent_coef * entropy_mean + config.vf_coef * value_term
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             nn.utils.clip_grad_norm_(params, config.max_grad_norm, foreach=True)
