@@ -340,7 +340,7 @@ def test_bonus_is_bounded_by_c_and_equals_the_network_near_zero() -> None:
     torch.testing.assert_close(
         model.bonus(obs, action), torch.full((BATCH,), 3.0 * math.tanh(50.0 / 3.0), dtype=DTYPE)
     )
-    assert float(model.bonus(obs, action).max()) <= 3.0
+    assert float(model.bonus(obs, action).detach().max()) <= 3.0
     with torch.no_grad():
         model.bonus_net[-1].bias.fill_(1e-4)
     torch.testing.assert_close(
