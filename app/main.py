@@ -8,13 +8,13 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 
-from fastapi import FastAPI, Request
-from fastapi.responses import JSONResponse
+from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
-from sqlalchemy.exc import DataError
 from sqlalchemy.orm import Session
 
 from app.api import api_router
+from app.api.errors import install_error_handlers
+from app.api.openapi import install_openapi, operation_id
 from app.api.routes.runs import RunListCache
 from app.config import Settings, get_settings
 from app.db import crud
@@ -95,26 +95,17 @@ def create_app(settings: Settings | None = None, *, runner: Runner | None = None
     app = FastAPI(
         title="RewardLab",
         summary="Train PPO with helper rewards whose weights are learned by implicit gradients.",
-        description="Runs train in worker processes and are stored in a database. With a token set, every "
-        "/api request except GET /api/health needs `Authorization: Bearer <token>` (or `?token=` for "
-        "EventSource).",
+        description="Runs train in worker processes and are stored in a database.",
         version="0.1.0",
         lifespan=lifespan,
+        generate_unique_id_function=operation_id,
     )
 
-    @app.exception_handler(DataError)
-    async def _value_out_of_range(_request: Request, error: DataError) -> JSONResponse:
-        # A value the database cannot hold (an id beyond PostgreSQL's 32-bit integers, a NUL in text):
-        # the request's fault, and nothing was stored (the transaction rolled back).
-        logger.info("refused a value the run store cannot hold: %s", error.orig)
-        return JSONResponse(
-            status_code=422,
-            content={"detail": "a value in the request is out of range for the run store"},
-        )
-
+    install_error_handlers(app)
     app.state.settings = settings
     app.state.run_list_cache = RunListCache()
     app.include_router(api_router)
+    install_openapi(app, token_required=settings.token is not None)
     # viser's own prebuilt client (one self-contained page): replays a rollout's .viser recording with
     # /viser-client/?playbackPath=/api/runs/<id>/rollouts/<rid>/recording.viser, no live viewer needed.
     client_dir = viser_client_dir()

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import datetime as dt
 import re
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -20,6 +20,57 @@ HELPER_NAME_PATTERN = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]{0,63}$")
 MAX_TAGS = 32
 MAX_TAG_LENGTH = 64
 MAX_NOTES_LENGTH = 10_000
+
+TAG_SPACE = " \t\n\r\f\v"
+"""What is stripped from a tag's ends (ASCII only, so that the schema's pattern says exactly the same)."""
+# The validators below refuse these with messages that say why; the schema states the same rules, so that
+# a client (or a fuzzer) knows them before it asks.
+Tag = Annotated[
+    str,
+    Field(
+        json_schema_extra={
+            "minLength": 1,
+            "maxLength": MAX_TAG_LENGTH,
+            "pattern": r"^[^\x00]*[^\x00 \t\n\r\f\v][^\x00]*$",
+        }
+    ),
+]
+"""A label: up to MAX_TAG_LENGTH characters, not only spaces, no NUL (stored stripped)."""
+Text = Annotated[str, Field(json_schema_extra={"pattern": r"^[^\x00]*$"})]
+"""Free text without NUL, which PostgreSQL's text cannot store."""
+
+
+class ErrorItem(BaseModel):
+    """One problem of a refused request (FastAPI's own validation errors have this shape too)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    loc: list[str | int]
+    """Where: ``["body", "helpers", 0, "expression"]``, ``["query", "offset"]``."""
+    msg: str
+    type: str
+    position: int | None = None
+    """Helper expressions: 0-based offset of the first offending character."""
+    end_position: int | None = None
+    """Helper expressions: 0-based offset just past the offending part."""
+    helper_index: int | None = None
+    helper_name: str | None = None
+    valid: list[str] | None = None
+    """Unknown names (hyperparameters, grid axes): the names that are valid there."""
+
+
+class ValidationErrorBody(BaseModel):
+    """422: nothing was stored; ``detail`` lists every problem found."""
+
+    detail: list[ErrorItem] | str
+
+
+class ErrorMessage(BaseModel):
+    """Any other error: ``detail`` says what went wrong."""
+
+    detail: str
+
+
 MAX_EVALUATE_SAMPLES = 10_000
 
 
@@ -166,7 +217,7 @@ def _without_nul(text: str | None) -> str | None:
 def _clean_tags(tags: list[str]) -> list[str]:
     cleaned: list[str] = []
     for tag in tags:
-        tag = tag.strip()
+        tag = tag.strip(TAG_SPACE)
         if not tag:
             raise ValueError("tags must not be empty")
         if len(tag) > MAX_TAG_LENGTH:
@@ -189,8 +240,8 @@ class RunCreate(BaseModel):
     seed: int = Field(default=1, ge=0, le=MAX_SEED)
     delay: int = Field(default=0, ge=0, le=MAX_DELAY)
     config: dict[str, Any] = Field(default_factory=dict)
-    tags: list[str] = Field(default_factory=list, max_length=MAX_TAGS)
-    notes: str = Field(default="", max_length=MAX_NOTES_LENGTH)
+    tags: list[Tag] = Field(default_factory=list, max_length=MAX_TAGS)
+    notes: Text = Field(default="", max_length=MAX_NOTES_LENGTH)
 
     @field_validator("tags")
     @classmethod
@@ -205,8 +256,8 @@ class RunUpdate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    tags: list[str] | None = Field(default=None, max_length=MAX_TAGS)
-    notes: str | None = Field(default=None, max_length=MAX_NOTES_LENGTH)
+    tags: list[Tag] | None = Field(default=None, max_length=MAX_TAGS)
+    notes: Text | None = Field(default=None, max_length=MAX_NOTES_LENGTH)
 
     @field_validator("tags")
     @classmethod
@@ -356,7 +407,7 @@ class RolloutCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    checkpoint: Literal["latest", "best"] | int = "latest"
+    checkpoint: Literal["latest", "best"] | Annotated[int, Field(ge=0, le=2**31 - 1)] = "latest"
     """``latest``; ``best`` (the checkpoint whose nearest ``rollout/episode_return`` is highest); or the env
     step number of one of the run's checkpoints."""
     seed: int = Field(default=0, ge=0, le=MAX_SEED)
@@ -437,8 +488,8 @@ class SweepCreate(BaseModel):
     delay: int = Field(default=0, ge=0, le=MAX_DELAY)
     config: dict[str, Any] = Field(default_factory=dict)
     # Each run adds ``sweep:<id>`` and one ``<axis>=<value>`` per axis to these.
-    tags: list[str] = Field(default_factory=list, max_length=MAX_TAGS - 1 - MAX_SWEEP_AXES)
-    notes: str = Field(default="", max_length=MAX_NOTES_LENGTH)
+    tags: list[Tag] = Field(default_factory=list, max_length=MAX_TAGS - 1 - MAX_SWEEP_AXES)
+    notes: Text = Field(default="", max_length=MAX_NOTES_LENGTH)
     grid: dict[str, AxisValues] = Field(min_length=1, max_length=MAX_SWEEP_AXES)
 
     @field_validator("name")

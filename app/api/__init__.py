@@ -3,6 +3,7 @@
 from fastapi import APIRouter, Depends
 
 from app.api.deps import require_token
+from app.api.errors import COMMON_RESPONSES, UNAUTHORIZED_RESPONSE
 from app.api.routes import (
     envs,
     events,
@@ -15,7 +16,7 @@ from app.api.routes import (
     sweeps,
 )
 
-api_router = APIRouter(prefix="/api")
+api_router = APIRouter(prefix="/api", responses=COMMON_RESPONSES)
 api_router.include_router(health.router)
 for _router in (
     envs.router,
@@ -27,4 +28,6 @@ for _router in (
     rollouts.router,
     events.router,
 ):
-    api_router.include_router(_router, dependencies=[Depends(require_token)])
+    api_router.include_router(
+        _router, dependencies=[Depends(require_token)], responses=UNAUTHORIZED_RESPONSE
+    )

@@ -6,7 +6,7 @@ import secrets
 from collections.abc import AsyncIterator
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request, Security, status
+from fastapi import Depends, HTTPException, Path, Query, Request, Security, status
 from fastapi.security import APIKeyQuery, HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session
@@ -85,6 +85,14 @@ async def require_token(
             headers={"WWW-Authenticate": "Bearer"},
         )
 
+
+MAX_ROW_NUMBER = 2**31 - 1
+"""The largest id, step or offset the run store holds: its integer columns are 32-bit on PostgreSQL."""
+
+RunId = Annotated[int, Path(ge=0, le=MAX_ROW_NUMBER, description="The run's id.")]
+SweepId = Annotated[int, Path(ge=0, le=MAX_ROW_NUMBER, description="The sweep's id.")]
+RolloutId = Annotated[int, Path(ge=0, le=MAX_ROW_NUMBER, description="The rollout's id.")]
+Offset = Annotated[int, Query(ge=0, le=MAX_ROW_NUMBER, description="Items to skip.")]
 
 RUN_NOT_FOUND = "Run not found"
 

@@ -496,19 +496,24 @@ def test_helper_weights_of_a_run_without_learned_weights_are_empty(client):
     ]
 
 
-def test_ids_and_cursors_beyond_32_bits_are_not_found_or_refused_never_a_500(client):
-    huge = 3_000_000_000  # past PostgreSQL's integer columns
-    for path in (
-        f"/api/runs/{huge}",
-        f"/api/runs/{huge}/metrics",
-        f"/api/runs/1/rollouts/{huge}",
-        f"/api/sweeps/{huge}",
-    ):
-        assert client.get(path).status_code == 404, path
-    assert client.post(f"/api/sweeps/{huge}/cancel").status_code == 404
-    assert client.get("/api/runs", params={"sweep": huge}).status_code in (200, 422)
-    listed = client.get("/api/runs", params={"sweep": huge})
-    if listed.status_code == 200:
-        assert listed.json()["count"] == 0
-    else:
-        assert "out of range" in listed.json()["detail"]
+def test_ids_cursors_and_offsets_beyond_the_store_are_refused_by_the_schema_never_a_500(client):
+    """The store's integer columns are 32-bit on PostgreSQL (and SQLite cannot bind past 64 bits): the
+    schema bounds every id, cursor and offset, so what lies beyond is a 422 naming the parameter."""
+    for huge in (2**31, 3_000_000_000, 2**70):
+        for method, path in (
+            ("GET", f"/api/runs/{huge}"),
+            ("GET", f"/api/runs/{huge}/metrics"),
+            ("GET", f"/api/runs/1/rollouts/{huge}"),
+            ("GET", f"/api/sweeps/{huge}"),
+            ("POST", f"/api/sweeps/{huge}/cancel"),
+            ("GET", f"/api/runs?sweep={huge}"),
+            ("GET", f"/api/runs?offset={huge}"),
+            ("GET", f"/api/sweeps?offset={huge}"),
+            ("GET", f"/api/runs/1/metrics?after={huge}"),
+        ):
+            answer = client.request(method, path)
+            assert answer.status_code == 422, (method, path, answer.text)
+            assert answer.json()["detail"][0]["loc"][0] in ("path", "query"), path
+    assert (
+        client.get(f"/api/runs/{2**31 - 1}").status_code == 404
+    )  # the largest id is only not found

@@ -24,7 +24,7 @@ from fastapi.sse import EventSourceResponse, ServerSentEvent
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
-from app.api.deps import RUN_NOT_FOUND, EngineDep, SettingsDep, run_or_404
+from app.api.deps import RUN_NOT_FOUND, EngineDep, RunId, SettingsDep, run_or_404
 from app.db import crud
 from app.db.engine import read_only
 
@@ -96,7 +96,7 @@ async def stream_all_events(
         yield item
 
 
-def _existing_run_id(run_id: int, engine: EngineDep) -> int:
+def _existing_run_id(run_id: RunId, engine: EngineDep) -> int:
     with Session(read_only(engine)) as session, session.begin():
         run_or_404(session, run_id)
     return run_id

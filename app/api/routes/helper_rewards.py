@@ -17,14 +17,16 @@ from app.schemas import (
     HelperRewardValidation,
     HelperRewardValues,
     TransitionSample,
+    ValidationErrorBody,
 )
 
 router = APIRouter(prefix="/helper-rewards", tags=["helper rewards"])
 
 _HELPER_ERROR_RESPONSE: dict[int | str, dict[str, Any]] = {
     status.HTTP_422_UNPROCESSABLE_CONTENT: {
+        "model": ValidationErrorBody,
         "description": "The expression is refused: ``detail`` is a list of errors, each with ``msg``, "
-        "``position`` and ``end_position`` (0-based character offsets into the expression) and ``type``."
+        "``position`` and ``end_position`` (0-based character offsets into the expression) and ``type``.",
     }
 }
 

@@ -14,14 +14,15 @@ import urllib.parse
 from pathlib import Path
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException, Request, status
+from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
 from fastapi.responses import FileResponse, RedirectResponse
 from sqlalchemy.orm import Session
 
-from app.api.deps import ReadSessionDep, SessionDep, SettingsDep, run_or_404
+from app.api.deps import ReadSessionDep, RolloutId, RunId, SessionDep, SettingsDep, run_or_404
+from app.api.openapi import created_response
 from app.db import crud
 from app.db.models import Rollout, Run
-from app.schemas import RolloutCreate, RolloutPublic, RolloutsPublic
+from app.schemas import RolloutCreate, RolloutPublic, RolloutsPublic, ValidationErrorBody
 from app.viewer.data import RECORDING_FILE, load_rollout
 from app.viewer.session import ViewerSession
 from app.worker.rollouts import RolloutRunner
@@ -145,17 +146,22 @@ def resolve_checkpoint(
     "",
     status_code=status.HTTP_201_CREATED,
     responses={
+        **created_response("rollout"),
         **_NOT_FOUND,
         status.HTTP_409_CONFLICT: {"description": "The run has no checkpoint yet."},
-        status.HTTP_422_UNPROCESSABLE_CONTENT: {"description": "No checkpoint at that step."},
+        status.HTTP_422_UNPROCESSABLE_CONTENT: {
+            "model": ValidationErrorBody,
+            "description": "No checkpoint at that step.",
+        },
     },
 )
 def create_rollout(
-    run_id: int,
+    run_id: RunId,
     rollout_in: RolloutCreate,
     session: SessionDep,
     settings: SettingsDep,
     rollout_runner: RolloutRunnerDep,
+    response: Response,
 ) -> RolloutPublic:
     """Roll out a checkpoint (``latest``, ``best`` or an env step) for one episode with ``seed``.
 
@@ -180,11 +186,12 @@ def create_rollout(
         rollout.data_dir = str(data_dir)
         public = rollout_public(rollout)
     rollout_runner.submit(rollout_id=public.id, data_dir=data_dir)
+    response.headers["Location"] = f"/api/runs/{run_id}/rollouts/{public.id}"
     return public
 
 
 @router.get("", responses=_NOT_FOUND)
-def read_rollouts(run_id: int, session: ReadSessionDep) -> RolloutsPublic:
+def read_rollouts(run_id: RunId, session: ReadSessionDep) -> RolloutsPublic:
     """The run's rollouts, newest first."""
     with session.begin():
         run_or_404(session, run_id)
@@ -193,7 +200,7 @@ def read_rollouts(run_id: int, session: ReadSessionDep) -> RolloutsPublic:
 
 
 @router.get("/{rollout_id}", responses=_NOT_FOUND)
-def read_rollout(run_id: int, rollout_id: int, session: ReadSessionDep) -> RolloutPublic:
+def read_rollout(run_id: RunId, rollout_id: RolloutId, session: ReadSessionDep) -> RolloutPublic:
     with session.begin():
         return rollout_public(_rollout_or_404(session, run_id, rollout_id))
 
@@ -222,7 +229,7 @@ def _ready_folder(session: Session, run_id: int, rollout_id: int) -> tuple[Rollo
     },
 )
 def open_rollout_view(
-    run_id: int, rollout_id: int, session: ReadSessionDep, viewer: ViewerDep
+    run_id: RunId, rollout_id: RolloutId, session: ReadSessionDep, viewer: ViewerDep
 ) -> RedirectResponse:
     """Load the rollout into the live viewer and redirect (307) to it, ``http://127.0.0.1:<port>/``.
 
@@ -254,7 +261,7 @@ def open_rollout_view(
     },
 )
 def download_rollout_recording(
-    run_id: int, rollout_id: int, session: ReadSessionDep
+    run_id: RunId, rollout_id: RolloutId, session: ReadSessionDep
 ) -> FileResponse:
     """The rollout as a ``.viser`` recording; viser's client replays it: ``replay_url``."""
     _, folder = _ready_folder(session, run_id, rollout_id)

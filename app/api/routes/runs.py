@@ -19,14 +19,18 @@ from sqlalchemy.orm import Session
 
 import core
 from app.api.deps import (
+    MAX_ROW_NUMBER,
     RUN_NOT_FOUND,
     EngineDep,
+    Offset,
     ReadSessionDep,
+    RunId,
     RunnerDep,
     SessionDep,
     SettingsDep,
     run_or_404,
 )
+from app.api.openapi import created_response
 from app.db import crud
 from app.db.engine import read_only
 from app.db.models import ACTIVE_STATUSES, Run
@@ -43,6 +47,7 @@ from app.schemas import (
     RunStatus,
     RunSummary,
     RunUpdate,
+    ValidationErrorBody,
     VerdictBands,
 )
 
@@ -89,15 +94,19 @@ def run_public(run: Run) -> RunPublic:
     "",
     status_code=status.HTTP_201_CREATED,
     responses={
+        **created_response("run"),
         status.HTTP_422_UNPROCESSABLE_CONTENT: {
+            "model": ValidationErrorBody,
             "description": "Nothing was stored. ``detail`` lists every problem, each with ``loc`` naming "
             "the field (``['body', 'helpers', 0, 'expression']``), ``msg`` and ``type``; helper "
             "expression errors add ``position``/``end_position`` (0-based character offsets) and "
-            "``helper_index``; unknown config keys add ``valid``."
-        }
+            "``helper_index``; unknown config keys add ``valid``.",
+        },
     },
 )
-def create_run(run_in: RunCreate, session: SessionDep, runner: RunnerDep) -> RunPublic:
+def create_run(
+    run_in: RunCreate, session: SessionDep, runner: RunnerDep, response: Response
+) -> RunPublic:
     """Queue a run. It is validated completely first (env, method, helpers, hyperparameters, ranges)."""
     try:
         config = validate_run_request(
@@ -128,6 +137,7 @@ def create_run(run_in: RunCreate, session: SessionDep, runner: RunnerDep) -> Run
         )
         public = run_public(run)
     runner.start(public.id)
+    response.headers["Location"] = f"/api/runs/{public.id}"
     return public
 
 
@@ -196,9 +206,11 @@ async def read_runs(
     env: Annotated[str | None, Query(description="Only runs on this env id.")] = None,
     method: Annotated[str | None, Query(description="Only runs of this method.")] = None,
     tag: Annotated[str | None, Query(description="Only runs with this tag.")] = None,
-    sweep: Annotated[int | None, Query(description="Only runs of this sweep.")] = None,
+    sweep: Annotated[
+        int | None, Query(ge=0, le=MAX_ROW_NUMBER, description="Only runs of this sweep.")
+    ] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
     sort: Annotated[
         crud.RunSort, Query(description="Field to sort by; a leading - sorts descending.")
     ] = ("-created_at"),
@@ -240,13 +252,13 @@ async def read_runs(
 
 
 @router.get("/{run_id}", responses=_NOT_FOUND_RESPONSE)
-def read_run(run_id: int, session: ReadSessionDep) -> RunPublic:
+def read_run(run_id: RunId, session: ReadSessionDep) -> RunPublic:
     with session.begin():
         return run_public(run_or_404(session, run_id))
 
 
 @router.patch("/{run_id}", responses=_NOT_FOUND_RESPONSE)
-def update_run(run_id: int, run_in: RunUpdate, session: SessionDep) -> RunPublic:
+def update_run(run_id: RunId, run_in: RunUpdate, session: SessionDep) -> RunPublic:
     """Change a run's tags and/or notes (any status)."""
     with session.begin():
         run = run_or_404(session, run_id)
@@ -263,7 +275,7 @@ def update_run(run_id: int, run_in: RunUpdate, session: SessionDep) -> RunPublic
         },
     },
 )
-def cancel_run(run_id: int, session: SessionDep, runner: RunnerDep) -> RunPublic:
+def cancel_run(run_id: RunId, session: SessionDep, runner: RunnerDep) -> RunPublic:
     """Cancel a run: a queued one at once; a running one stops within seconds (poll it or watch its events)."""
     with session.begin():
         run = run_or_404(session, run_id)
@@ -281,7 +293,7 @@ def cancel_run(run_id: int, session: SessionDep, runner: RunnerDep) -> RunPublic
 
 @router.delete("/{run_id}", status_code=status.HTTP_204_NO_CONTENT, responses=_NOT_FOUND_RESPONSE)
 def delete_run(
-    run_id: int, session: SessionDep, runner: RunnerDep, settings: SettingsDep
+    run_id: RunId, session: SessionDep, runner: RunnerDep, settings: SettingsDep
 ) -> Response:
     """Delete a run: its worker is stopped first, then its metrics, events and (service runs') files."""
     with session.begin():
@@ -320,7 +332,7 @@ def _parse_keys(keys: str | None) -> list[str] | None:
 
 @router.get("/{run_id}/metrics", responses=_NOT_FOUND_RESPONSE)
 def read_run_metrics(
-    run_id: int,
+    run_id: RunId,
     session: ReadSessionDep,
     keys: Annotated[
         str | None,
@@ -329,7 +341,12 @@ def read_run_metrics(
         ),
     ] = None,
     after: Annotated[
-        int | None, Query(description="Only points with step > after (a cursor).")
+        int | None,
+        Query(
+            ge=-MAX_ROW_NUMBER,
+            le=MAX_ROW_NUMBER,
+            description="Only points with step > after (a cursor).",
+        ),
     ] = None,
 ) -> MetricsPublic:
     """Series by key: ``{"series": {key: {"steps": [...], "values": [...]}}}``, full resolution.
@@ -357,7 +374,7 @@ def read_run_metrics(
     response_class=StreamingResponse,
     responses={**_NOT_FOUND_RESPONSE, 200: {"content": {"text/csv": {}}}},
 )
-def read_run_metrics_csv(run_id: int, session: ReadSessionDep) -> StreamingResponse:
+def read_run_metrics_csv(run_id: RunId, session: ReadSessionDep) -> StreamingResponse:
     """Every stored point, one per line: ``key,step,value`` (the metric keys, then the episode series)."""
     with session.begin():
         run_or_404(session, run_id)
@@ -384,7 +401,7 @@ def read_run_metrics_csv(run_id: int, session: ReadSessionDep) -> StreamingRespo
 
 
 @router.get("/{run_id}/helper-weights", responses=_NOT_FOUND_RESPONSE)
-def read_run_helper_weights(run_id: int, session: ReadSessionDep) -> HelperWeightsPublic:
+def read_run_helper_weights(run_id: RunId, session: ReadSessionDep) -> HelperWeightsPublic:
     """Per helper, the learned weight z over training (mean, std, 10th and 90th percentile, fraction flipped)
     and the verdict so far: keep, fade or flip, with its 95% interval and confidence.
 

@@ -4,14 +4,15 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Query, status
+from fastapi import APIRouter, HTTPException, Query, Response, status
 from sqlalchemy.orm import Session
 
-from app.api.deps import ReadSessionDep, RunnerDep, SessionDep
+from app.api.deps import Offset, ReadSessionDep, RunnerDep, SessionDep, SweepId
+from app.api.openapi import created_response
 from app.db import crud
 from app.db.models import Sweep
 from app.run_config import RunValidationError
-from app.schemas import SweepAxisPublic, SweepCreate, SweepPublic, SweepsPublic
+from app.schemas import SweepAxisPublic, SweepCreate, SweepPublic, SweepsPublic, ValidationErrorBody
 from app.sweeps import plan_sweep, run_tags, sweep_status
 
 router = APIRouter(prefix="/sweeps", tags=["sweeps"])
@@ -51,14 +52,18 @@ def _sweep_or_404(session: Session, sweep_id: int) -> Sweep:
     "",
     status_code=status.HTTP_201_CREATED,
     responses={
+        **created_response("sweep"),
         status.HTTP_422_UNPROCESSABLE_CONTENT: {
+            "model": ValidationErrorBody,
             "description": "Nothing was stored. ``detail`` lists every problem of every run the grid "
             "expands to, once each, located in the sweep (``['body', 'grid', 'helpers', 'harmful', 0, "
-            "'expression']``, with ``position``/``end_position`` for an expression)."
-        }
+            "'expression']``, with ``position``/``end_position`` for an expression).",
+        },
     },
 )
-def create_sweep(sweep_in: SweepCreate, session: SessionDep, runner: RunnerDep) -> SweepPublic:
+def create_sweep(
+    sweep_in: SweepCreate, session: SessionDep, runner: RunnerDep, response: Response
+) -> SweepPublic:
     """Queue every run of the grid (validated completely first), tagged ``sweep:<id>`` and ``<axis>=<value>``.
 
     The runs are ordinary runs: the launcher starts them as slots free up (``--max-workers`` at a time
@@ -97,6 +102,7 @@ def create_sweep(sweep_in: SweepCreate, session: SessionDep, runner: RunnerDep) 
         public = sweep_public(sweep, runs)
     for run_id in public.run_ids:
         runner.start(run_id)
+    response.headers["Location"] = f"/api/sweeps/{public.id}"
     return public
 
 
@@ -104,7 +110,7 @@ def create_sweep(sweep_in: SweepCreate, session: SessionDep, runner: RunnerDep) 
 def read_sweeps(
     session: ReadSessionDep,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
 ) -> SweepsPublic:
     """Sweeps, newest first, each with its runs' ids and status counts."""
     with session.begin():
@@ -114,7 +120,7 @@ def read_sweeps(
 
 
 @router.get("/{sweep_id}", responses=_NOT_FOUND_RESPONSE)
-def read_sweep(sweep_id: int, session: ReadSessionDep) -> SweepPublic:
+def read_sweep(sweep_id: SweepId, session: ReadSessionDep) -> SweepPublic:
     """One sweep; its runs in full are ``GET /api/runs?sweep=<id>``."""
     with session.begin():
         sweep = _sweep_or_404(session, sweep_id)
@@ -123,7 +129,7 @@ def read_sweep(sweep_id: int, session: ReadSessionDep) -> SweepPublic:
 
 
 @router.post("/{sweep_id}/cancel", responses=_NOT_FOUND_RESPONSE)
-def cancel_sweep(sweep_id: int, session: SessionDep, runner: RunnerDep) -> SweepPublic:
+def cancel_sweep(sweep_id: SweepId, session: SessionDep, runner: RunnerDep) -> SweepPublic:
     """Cancel every queued or running run of the sweep (ended runs keep their results)."""
     with session.begin():
         sweep = _sweep_or_404(session, sweep_id)

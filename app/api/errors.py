@@ -1,0 +1,89 @@
+"""Error answers the OpenAPI document promises: typed bodies, ``Allow`` on 405, store limits as 422."""
+
+from __future__ import annotations
+
+import logging
+import re
+from typing import Any
+
+from fastapi import FastAPI, Request, status
+from fastapi.exception_handlers import http_exception_handler
+from fastapi.responses import JSONResponse, Response
+from sqlalchemy.exc import DataError
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from app.schemas import ErrorMessage, ValidationErrorBody
+
+logger = logging.getLogger(__name__)
+
+COMMON_RESPONSES: dict[int | str, dict[str, Any]] = {
+    status.HTTP_400_BAD_REQUEST: {
+        "model": ErrorMessage,
+        "description": "The body could not be read as JSON (for example, it is not UTF-8).",
+    },
+    status.HTTP_422_UNPROCESSABLE_CONTENT: {
+        "model": ValidationErrorBody,
+        "description": "Nothing was done: ``detail`` lists every problem, each with ``loc``, ``msg`` "
+        "and ``type``.",
+    },
+}
+"""Documented on every /api route: FastAPI answers these before a route runs."""
+
+UNAUTHORIZED_RESPONSE: dict[int | str, dict[str, Any]] = {
+    status.HTTP_401_UNAUTHORIZED: {
+        "model": ErrorMessage,
+        "description": "No token, or the wrong one (only when the service has a token).",
+    }
+}
+
+
+def validation_error_response(description: str) -> dict[int | str, dict[str, Any]]:
+    """A route's own 422 entry: its description, with the typed body every 422 has."""
+    return {
+        status.HTTP_422_UNPROCESSABLE_CONTENT: {
+            "model": ValidationErrorBody,
+            "description": description,
+        }
+    }
+
+
+def path_methods(openapi: dict[str, Any]) -> list[tuple[re.Pattern[str], list[str]]]:
+    """Each documented path as a pattern (a ``{parameter}`` is one path segment) with its methods."""
+    table = []
+    for template, operations in openapi.get("paths", {}).items():
+        pattern = re.sub(r"\\{[^}]+\\}", "[^/]+", re.escape(template))
+        table.append((re.compile(f"^{pattern}$"), sorted(method.upper() for method in operations)))
+    return table
+
+
+def allowed_methods(app: FastAPI, path: str) -> list[str]:
+    """The methods the OpenAPI document declares for ``path`` (none for a path it does not know)."""
+    if getattr(app.state, "path_methods", None) is None:
+        app.state.path_methods = path_methods(app.openapi())
+    return next((methods for pattern, methods in app.state.path_methods if pattern.match(path)), [])
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(DataError)
+    async def _value_out_of_range(_request: Request, error: DataError) -> JSONResponse:
+        # A value the database cannot hold (an id beyond PostgreSQL's 32-bit integers, a NUL in text):
+        # the request's fault, and nothing was stored (the transaction rolled back).
+        logger.info("refused a value the run store cannot hold: %s", error.orig)
+        return JSONResponse(
+            status_code=status.HTTP_422_UNPROCESSABLE_CONTENT,
+            content={"detail": "a value in the request is out of range for the run store"},
+        )
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, error: StarletteHTTPException) -> Response:
+        # An API path asked with a method it does not serve is a 405 naming every method it does serve,
+        # also where the dashboard's catch-all static mount would have answered 404.
+        if error.status_code in (status.HTTP_404_NOT_FOUND, status.HTTP_405_METHOD_NOT_ALLOWED):
+            allowed = allowed_methods(app, request.url.path)
+            if allowed and request.method not in allowed:
+                return JSONResponse(
+                    {"detail": "Method Not Allowed"},
+                    status_code=status.HTTP_405_METHOD_NOT_ALLOWED,
+                    headers={"Allow": ", ".join(allowed)},
+                )
+        return await http_exception_handler(request, error)
