@@ -54,6 +54,12 @@ ROOT = Path(__file__).resolve().parents[2]
 LONG = 1_000_000
 """Steps of a run that trains until the test stops it."""
 
+# Generous bounds on waits for real components (a Ray worker importing torch, a process exiting): a condition
+# is polled, so a quick machine never waits for them, and a busy one (the suite beside a training run on
+# every core) does not fail for being slow.
+STARTS_WITHIN_S = 120
+EXITS_WITHIN_S = 30
+
 
 def get_run(client, run_id):
     return client.get(f"/api/runs/{run_id}").json()
@@ -154,7 +160,7 @@ def test_sigterm_to_the_service_interrupts_its_runs_and_stops_its_private_cluste
     try:
         wait_until(lambda: _healthy(url), timeout=60)
         run_id = httpx.post(url + "/api/runs", json=run_body(total_steps=LONG)).json()["id"]
-        wait_until(lambda: _training(url, run_id), timeout=30)
+        wait_until(lambda: _training(url, run_id), timeout=STARTS_WITHIN_S)
         ray_processes = _descendants(service.pid)
         assert ray_processes
         service.send_signal(signal.SIGTERM)
@@ -163,7 +169,7 @@ def test_sigterm_to_the_service_interrupts_its_runs_and_stops_its_private_cluste
         if service.poll() is None:
             service.kill()
             service.wait(timeout=5)
-    wait_until(lambda: not any(pid_alive(pid) for pid in ray_processes), timeout=10)
+    wait_until(lambda: not any(pid_alive(pid) for pid in ray_processes), timeout=EXITS_WITHIN_S)
     engine = make_engine(f"sqlite:///{tmp_path / 'app.db'}")
     with Session(engine) as session:
         run = crud.read_run(session=session, run_id=run_id)
@@ -321,8 +327,8 @@ def test_runs_beyond_the_clusters_room_stay_queued_and_a_cancel_stops_a_run_with
     quick = submit(client, total_steps=LONG)
     stuck = submit(client, total_steps=LONG, config={"num_steps": LONG, "num_minibatches": 1})
     waiting = submit(client, total_steps=LONG, seed=3)
-    wait_until(lambda: get_run(client, quick)["env_steps"] > 0, timeout=30)
-    wait_until(lambda: get_run(client, stuck)["worker_pid"], timeout=30)
+    wait_until(lambda: get_run(client, quick)["env_steps"] > 0, timeout=STARTS_WITHIN_S)
+    wait_until(lambda: get_run(client, stuck)["worker_pid"], timeout=STARTS_WITHIN_S)
     time.sleep(0.5)  # several scheduler ticks with no free CPU
     assert get_run(client, waiting)["status"] == "queued"
     pids = {run_id: get_run(client, run_id)["worker_pid"] for run_id in (quick, stuck)}
@@ -335,7 +341,7 @@ def test_runs_beyond_the_clusters_room_stay_queued_and_a_cancel_stops_a_run_with
         run = wait_for(client, run_id, {"cancelled", "failed", "finished"}, timeout=10)
         assert run["status"] == "cancelled", run
     assert time.monotonic() - start < 6
-    wait_until(lambda: not any(pid_alive(pid) for pid in pids.values()), timeout=5)
+    wait_until(lambda: not any(pid_alive(pid) for pid in pids.values()), timeout=EXITS_WITHIN_S)
     # The freed CPUs go to the queued run.
     wait_until(lambda: get_run(client, waiting)["status"] == "running", timeout=5)
     client.post(f"/api/runs/{waiting}/cancel")
@@ -347,7 +353,9 @@ def test_a_sigkilled_ray_worker_fails_its_run_naming_the_worker_and_delete_stops
     victim = submit(client, total_steps=LONG)
     doomed = submit(client, total_steps=LONG, seed=2)
     for run_id in (victim, doomed):
-        wait_until(lambda run_id=run_id: get_run(client, run_id)["env_steps"] > 0, timeout=30)
+        wait_until(
+            lambda run_id=run_id: get_run(client, run_id)["env_steps"] > 0, timeout=STARTS_WITHIN_S
+        )
     pid = get_run(client, victim)["worker_pid"]
     os.kill(pid, signal.SIGKILL)
     killed_at = time.monotonic()
@@ -358,7 +366,7 @@ def test_a_sigkilled_ray_worker_fails_its_run_naming_the_worker_and_delete_stops
     doomed_pid = get_run(client, doomed)["worker_pid"]
     assert client.delete(f"/api/runs/{doomed}").status_code == 204
     assert client.get(f"/api/runs/{doomed}").status_code == 404
-    wait_until(lambda: not pid_alive(doomed_pid), timeout=5)
+    wait_until(lambda: not pid_alive(doomed_pid), timeout=EXITS_WITHIN_S)
 
 
 def test_after_an_api_restart_no_ray_run_stays_running(service, tmp_path):
@@ -381,7 +389,7 @@ def test_after_an_api_restart_no_ray_run_stays_running(service, tmp_path):
     try:
         wait_until(lambda: _healthy(url), timeout=40)
         run_id = httpx.post(url + "/api/runs", json=run_body(total_steps=LONG)).json()["id"]
-        run = wait_until(lambda: _training(url, run_id), timeout=30)
+        run = wait_until(lambda: _training(url, run_id), timeout=STARTS_WITHIN_S)
         first.send_signal(signal.SIGKILL)
         first.wait(timeout=5)
     finally:
@@ -399,7 +407,7 @@ def test_after_an_api_restart_no_ray_run_stays_running(service, tmp_path):
         assert after["status"] == "interrupted", after
         assert "the service stopped while this run was training" in after["error"]
         assert client.get("/api/runs?status=running").json()["count"] == 0
-    wait_until(lambda: not pid_alive(run["worker_pid"]), timeout=10)
+    wait_until(lambda: not pid_alive(run["worker_pid"]), timeout=EXITS_WITHIN_S)
 
 
 def test_a_ray_run_on_another_node_is_ended_once_its_heartbeat_is_stale(tmp_path):
@@ -524,10 +532,10 @@ def test_shutdown_interrupts_running_runs_stops_their_workers_and_the_private_cl
 
     client = service.client
     run_id = submit(client, total_steps=LONG)
-    wait_until(lambda: get_run(client, run_id)["env_steps"] > 0, timeout=30)
+    wait_until(lambda: get_run(client, run_id)["env_steps"] > 0, timeout=STARTS_WITHIN_S)
     pid = get_run(client, run_id)["worker_pid"]
     service.runner.shutdown()  # what the app's lifespan does at exit; a second call is a no-op
     run = get_run(client, run_id)
     assert run["status"] == "interrupted" and "shut down" in run["error"]
     assert not ray.is_initialized()
-    wait_until(lambda: not pid_alive(pid), timeout=5)
+    wait_until(lambda: not pid_alive(pid), timeout=EXITS_WITHIN_S)
