@@ -65,7 +65,7 @@ def get_run(client, run_id):
     return client.get(f"/api/runs/{run_id}").json()
 
 
-def wait_for(client, run_id, statuses, timeout=60.0):
+def wait_for(client, run_id, statuses, timeout=float(4 * STARTS_WITHIN_S)):
     try:
         return wait_until(
             lambda: (run := get_run(client, run_id))["status"] in statuses and run,
