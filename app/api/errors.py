@@ -37,16 +37,6 @@ UNAUTHORIZED_RESPONSE: dict[int | str, dict[str, Any]] = {
 }
 
 
-def validation_error_response(description: str) -> dict[int | str, dict[str, Any]]:
-    """A route's own 422 entry: its description, with the typed body every 422 has."""
-    return {
-        status.HTTP_422_UNPROCESSABLE_CONTENT: {
-            "model": ValidationErrorBody,
-            "description": description,
-        }
-    }
-
-
 def path_methods(openapi: dict[str, Any]) -> list[tuple[re.Pattern[str], list[str]]]:
     """Each documented path as a pattern (a ``{parameter}`` is one path segment) with its methods."""
     table = []
