@@ -382,6 +382,14 @@ def _add_serve_parser(commands: Any) -> None:
         default=None,
         help="do not start the 3D viewer",
     )
+    serve_parser.add_argument(
+        "--resume-interrupted",
+        dest="resume_interrupted",
+        action="store_const",
+        const=True,
+        default=None,
+        help="at start, resume every run a previous service left interrupted, from its newest checkpoint",
+    )
     serve_parser.set_defaults(handler=_run_serve)
 
 
@@ -403,6 +411,7 @@ def _run_serve(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
             ray_num_cpus=args.ray_num_cpus,
             viewer_port=args.viewer_port,
             viewer=args.viewer,
+            resume_interrupted=args.resume_interrupted,
         )
         settings.check_exposure()
         if settings.backend == "ray":

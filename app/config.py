@@ -79,6 +79,13 @@ class Settings(BaseSettings):
     """How often an event stream looks for new stored events."""
     viewer: bool = True
     """Start the 3D viewer (one viser server on 127.0.0.1) with the service; false skips it (tests, headless)."""
+    event_retention_s: float = Field(default=600.0, ge=0)
+    """How long the event log keeps ``metrics`` events (and a deleted run's events) for streams to replay;
+    older metric points are read from ``GET /api/runs/{id}/metrics`` (see :func:`app.db.crud.prune_events`)."""
+    event_prune_interval_s: float = Field(default=60.0, gt=0)
+    """How often the service applies the event retention."""
+    resume_interrupted: bool = False
+    """At start, resume every interrupted service run from its newest checkpoint (``serve --resume-interrupted``)."""
     viewer_port: int = Field(default=8081, ge=0, le=65535)
     """Port of the 3D viewer; viser takes the next free one when it is taken (0 picks any free one). The
     viewer always binds 127.0.0.1: it has no token check of its own."""

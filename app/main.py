@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import gc
 import logging
 from collections.abc import AsyncIterator
@@ -9,9 +10,12 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI
+from fastapi.concurrency import run_in_threadpool
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
+import core
 from app.api import api_router
 from app.api.errors import install_error_handlers
 from app.api.openapi import install_openapi, operation_id
@@ -30,6 +34,23 @@ logger = logging.getLogger(__name__)
 
 FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend_static"
 """The dashboard: static files, no build step; served at / after the API routes."""
+
+
+async def apply_event_retention(engine: Engine, settings: Settings) -> None:
+    """Prune the event log every ``event_prune_interval_s`` (:func:`app.db.crud.prune_events`)."""
+
+    def prune() -> None:
+        with Session(engine) as session, session.begin():
+            pruned = crud.prune_events(session=session, retain_s=settings.event_retention_s)
+        if pruned:
+            logger.debug("pruned %d events past their retention", pruned)
+
+    while True:
+        try:
+            await run_in_threadpool(prune)
+        except Exception:  # a locked or briefly unreachable store: the next round tries again
+            logger.exception("pruning the event log failed")
+        await asyncio.sleep(settings.event_prune_interval_s)
 
 
 def make_runner(settings: Settings) -> Runner:
@@ -62,6 +83,19 @@ def create_app(settings: Settings | None = None, *, runner: Runner | None = None
                 logger.warning(
                     "run %d marked %s at start-up: %s", ended.run_id, ended.status, ended.reason
                 )
+            resumed = (
+                crud.resume_interrupted_runs(
+                    session=session, checkpoint_usable=core.checkpoint_resumable
+                )
+                if settings.resume_interrupted
+                else []
+            )
+            for resumption in resumed:
+                logger.warning(
+                    "run %d resumed at start-up from env step %d",
+                    resumption.run.id,
+                    resumption.from_step,
+                )
             failed = crud.fail_unfinished_rollouts(
                 session=session, reason="the service stopped before the rollout was ready"
             )
@@ -82,9 +116,11 @@ def create_app(settings: Settings | None = None, *, runner: Runner | None = None
         # running: freezing them out of the collector's view removes that latency spike.
         gc.collect()
         gc.freeze()
+        retention = asyncio.create_task(apply_event_retention(engine, settings))
         try:
             yield
         finally:
+            retention.cancel()
             gc.unfreeze()
             app.state.rollout_runner.shutdown()
             if app.state.viewer is not None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import typing
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -206,6 +207,15 @@ def validate_run_request(
     return normalized
 
 
+CHECKPOINTS_PER_RUN = 10
+"""A service run saves a checkpoint every tenth of its steps: a resume after a crash repeats at most a tenth."""
+
+
+def checkpoint_interval(total_steps: int) -> int:
+    """Env steps between a service run's checkpoints (the trainer saves at the first iteration past each)."""
+    return max(1, math.ceil(total_steps / CHECKPOINTS_PER_RUN))
+
+
 def build_train_config(
     *,
     env: str,
@@ -216,6 +226,7 @@ def build_train_config(
     delay: int,
     config: Mapping[str, Any],
     run_dir: str | None,
+    checkpoint_every_steps: int = 0,
 ) -> core.TrainConfig:
     """The TrainConfig of a run (the stored hyperparameters are JSON: lists become the tuples core expects).
 
@@ -231,4 +242,5 @@ def build_train_config(
         helpers=tuple(core.HelperSpec(name=name, expression=expr) for name, expr in helpers),
         hyperparameters=_typed_hyperparameters(method, config),
         run_dir=run_dir,
+        checkpoint_every_steps=checkpoint_every_steps,
     )

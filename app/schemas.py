@@ -308,6 +308,8 @@ class RunPublic(BaseModel):
     """The sweep the run belongs to, if any."""
     sweep_point: dict[str, Any] | None = None
     """Its point of the sweep's grid: axis -> value label (``{"method": "ppo", "seed": 2}``)."""
+    resumes: int = 0
+    """How many times the run was resumed after an interruption (``POST /api/runs/{id}/resume``)."""
 
 
 class RunsPublic(BaseModel):

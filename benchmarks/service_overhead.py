@@ -35,7 +35,7 @@ import core
 from app.db import crud
 from app.db.engine import make_engine
 from app.db.schema import upgrade_schema
-from app.worker.recording import Heartbeat, RunRecorder
+from app.worker.recording import Heartbeat, train_and_record
 
 LOOPBACK = "127.0.0.1"
 
@@ -51,7 +51,7 @@ def _train_plain(config: core.TrainConfig) -> float:
 
 
 def _train_recorded(config: core.TrainConfig, database_url: str) -> float:
-    """core.train with every event recorded exactly as a worker does (one transaction per event, heartbeat)."""
+    """core.train with every event recorded exactly as a worker does (``train_and_record``, heartbeat)."""
     engine = make_engine(database_url, pool_size=2)
     upgrade_schema(engine)
     with Session(engine) as session, session.begin():
@@ -71,13 +71,12 @@ def _train_recorded(config: core.TrainConfig, database_url: str) -> float:
         run_id = run.id
     heartbeat = Heartbeat(engine=engine, run_id=run_id, interval_s=2.0)
     heartbeat.start()
-    recorder = RunRecorder(engine=engine, run_id=run_id)
     start = time.perf_counter()
-    for event in core.train(config):
-        recorder.record(event)
+    status = train_and_record(engine=engine, run_id=run_id, config=config)
     elapsed = time.perf_counter() - start
     heartbeat.stop()
     engine.dispose()
+    assert status == "finished", status
     return elapsed
 
 

@@ -37,7 +37,7 @@ from core.rewards.expression import (
 )
 from core.rewards.presets import HELPER_PRESETS, HelperPreset
 from core.rewards.validation import sample_helper_inputs, validate_helper_reward
-from core.rl.checkpoint import Policy, load_policy
+from core.rl.checkpoint import Policy, checkpoint_resumable, load_policy
 from core.rollouts import PolicyRollout, rollout_policy
 from core.shaping.verdict import FLIP_AT_MOST as VERDICT_FLIP_AT_MOST
 from core.shaping.verdict import KEEP_AT_LEAST as VERDICT_KEEP_AT_LEAST
@@ -78,6 +78,7 @@ __all__ = [
     "RunProgress",
     "SeedAgreement",
     "TrainConfig",
+    "checkpoint_resumable",
     "compile_helper_reward",
     "describe_env",
     "describe_hyperparameters",

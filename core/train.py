@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from pathlib import Path
 
 from core.config import TrainConfig
 from core.events import Event
@@ -10,10 +11,12 @@ from core.methods import get_method
 from core.rl.trainer import train_with_transform
 
 
-def train(config: TrainConfig) -> Iterator[Event]:
+def train(config: TrainConfig, resume_from: str | Path | None = None) -> Iterator[Event]:
     """Train ``config.method`` on ``config.env_id``; yields Metrics per iteration, CheckpointSaved, RunFinished.
 
     Closing the generator (``events.close()``) stops training at the next event and releases the envs.
+    ``resume_from``, a checkpoint this run saved, continues the run from there (the next event is the
+    checkpoint's next iteration; see ``train_with_transform``).
 
     Raises:
         ValueError: unknown method, or a method_config of the wrong type.
@@ -29,5 +32,5 @@ def train(config: TrainConfig) -> Iterator[Event]:
             f"got {type(method_config).__name__}"
         )
     return train_with_transform(
-        config, lambda context: method.make_transform(context, method_config)
+        config, lambda context: method.make_transform(context, method_config), resume_from
     )

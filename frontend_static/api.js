@@ -183,6 +183,11 @@ export function updateRun(runId, { tags, notes }, options) {
   return request("PATCH", `/api/runs/${runId}`, { ...options, body });
 }
 
+/** POST /api/runs/{id}/resume -> RunPublic, queued again (409 unless the run is interrupted) */
+export function resumeRun(runId, options) {
+  return request("POST", `/api/runs/${runId}/resume`, options);
+}
+
 /** POST /api/runs/{id}/cancel -> RunPublic (409 once the run has ended) */
 export function cancelRun(runId, options) {
   return request("POST", `/api/runs/${runId}/cancel`, options);

@@ -8,7 +8,7 @@
 
 import { eventsUrl } from "./api.js";
 
-const EVENT_KINDS = ["status", "metrics", "checkpoint", "updated", "deleted"];
+const EVENT_KINDS = ["status", "metrics", "checkpoint", "resumed", "updated", "deleted"];
 const MAX_BACKOFF_MS = 10000;
 
 export class EventStream {

@@ -12,7 +12,7 @@ import bisect
 import dataclasses
 import datetime as dt
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from operator import itemgetter
 from typing import Any, Literal, cast
 
@@ -292,6 +292,116 @@ def request_cancel(*, session: Session, run_id: int) -> Run | None:
             session=session, run_id=run_id, kind="cancel_requested", payload={"run_id": run_id}
         )
     return session.get(Run, run_id, populate_existing=True)
+
+
+RESUMABLE_STATUSES = ("interrupted", "failed")
+"""A run whose worker was lost may continue: ``interrupted`` by a service restart, or ``failed`` because its
+worker died (killed by a signal, out of memory) or training raised (a resume may fail the same way again). A
+cancelled or finished run ended as asked."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Resumption:
+    run: Run
+    from_step: int
+    """Env steps of the checkpoint the run continues from (0: it had none, and trains from the start)."""
+
+
+class NotResumableError(Exception):
+    """The run is not in a status a resume applies to."""
+
+
+def resume_run(
+    *, session: Session, run_id: int, checkpoint_usable: Callable[[str], bool]
+) -> Resumption | None:
+    """Queue an interrupted run again, to continue from its newest usable checkpoint; the caller commits.
+
+    What was recorded after that checkpoint (metric points, episodes, later checkpoint rows) is deleted, so
+    the resumed worker writes each step once; a ``resumed`` event tells live readers to drop their points
+    after ``from_step``. ``checkpoint_usable(path)`` says whether a checkpoint file can be resumed from.
+
+    Returns None if the run does not exist. Raises NotResumableError for a run in another status.
+    """
+    run = session.get(Run, run_id, populate_existing=True)
+    if run is None:
+        return None
+    if run.status not in RESUMABLE_STATUSES:
+        raise NotResumableError(
+            f"run {run_id} is {run.status}; only an {' or '.join(RESUMABLE_STATUSES)} run can be resumed"
+        )
+    usable = [
+        (steps, path)
+        for steps, path in read_checkpoints(session=session, run_id=run_id)
+        if checkpoint_usable(path)
+    ]
+    from_step, checkpoint = usable[-1] if usable else (0, None)
+    session.execute(
+        delete(MetricPoint).where(MetricPoint.run_id == run_id, MetricPoint.step > from_step)
+    )
+    session.execute(
+        delete(EpisodePoint).where(
+            EpisodePoint.run_id == run_id, EpisodePoint.env_steps > from_step
+        )
+    )
+    session.execute(
+        delete(Checkpoint).where(Checkpoint.run_id == run_id, Checkpoint.env_steps > from_step)
+    )
+    episodes = session.scalar(
+        select(func.count()).select_from(EpisodePoint).where(EpisodePoint.run_id == run_id)
+    )
+    iterations = session.scalar(
+        select(func.count(func.distinct(MetricPoint.step))).where(MetricPoint.run_id == run_id)
+    )
+    summary = {
+        k: v
+        for k, v in (run.summary or {}).items()
+        if k not in ("final_return", "latest_return", "episodes")
+    }
+    summary["episodes"] = int(episodes or 0)
+    latest = read_metric_points(session=session, run_id=run_id, key="rollout/episode_return")
+    if latest:
+        summary["latest_return"] = latest[-1][1]
+    if not transition_run(
+        session=session,
+        run_id=run_id,
+        to="queued",
+        from_statuses=RESUMABLE_STATUSES,
+        values={
+            "resume_checkpoint": checkpoint,
+            "resumes": run.resumes + 1,
+            "env_steps": from_step,
+            "iteration": int(iterations or 0),
+            "summary": summary,
+            "finished_at": None,
+            "heartbeat_at": None,
+            "worker_pid": None,
+            "cancel_requested": False,
+            "error": None,
+        },
+    ):
+        raise NotResumableError(f"run {run_id} changed status while it was being resumed")
+    append_event(
+        session=session,
+        run_id=run_id,
+        kind="resumed",
+        payload={"run_id": run_id, "from_step": from_step, "resumes": run.resumes + 1},
+    )
+    session.expire(run)
+    return Resumption(run=run, from_step=from_step)
+
+
+def resume_interrupted_runs(
+    *, session: Session, checkpoint_usable: Callable[[str], bool]
+) -> list[Resumption]:
+    """Resume every interrupted service run (``serve --resume-interrupted``); the caller commits."""
+    run_ids = session.scalars(
+        select(Run.id).where(Run.status == "interrupted", Run.source == "api").order_by(Run.id)
+    ).all()
+    resumed = [
+        resume_run(session=session, run_id=run_id, checkpoint_usable=checkpoint_usable)
+        for run_id in run_ids
+    ]
+    return [r for r in resumed if r is not None]
 
 
 def delete_run(*, session: Session, run_id: int) -> None:
@@ -586,6 +696,24 @@ def _append_status_event(
         kind="status",
         payload={"run_id": run_id, "status": status, "error": error, "env_steps": env_steps},
     )
+
+
+def prune_events(*, session: Session, retain_s: float, now: dt.datetime | None = None) -> int:
+    """Delete the events a stream no longer needs to replay; returns how many. The caller commits.
+
+    The retention policy: ``metrics`` events older than ``retain_s`` go (their points stay in
+    ``metric_points`` and ``episode_points``, which ``GET /api/runs/{id}/metrics?after=`` serves and the
+    dashboard refetches on every reconnect), and so does every event of a deleted run older than that. Status,
+    checkpoint, worker and label events of existing runs stay: a handful per run. So the log holds about
+    ``retain_s`` of metrics, whatever the runs' lengths.
+    """
+    cutoff = (now or utc_now()) - dt.timedelta(seconds=retain_s)
+    old = RUN_EVENTS.c.created_at < cutoff
+    run_gone = ~select(RUNS.c.id).where(RUNS.c.id == RUN_EVENTS.c.run_id).exists()
+    result: CursorResult[Any] = session.execute(  # type: ignore[assignment]
+        RUN_EVENTS.delete().where(old, (RUN_EVENTS.c.kind == "metrics") | run_gone)
+    )
+    return int(result.rowcount or 0)
 
 
 def read_events_after(

@@ -25,6 +25,7 @@ from sqlalchemy import (
     Integer,
     String,
     Text,
+    text,
 )
 from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
@@ -114,6 +115,10 @@ class Run(Base):
     )
     sweep_point: Mapped[dict[str, Any] | None] = mapped_column(default=None)
     """The run's point of its sweep's grid: axis -> value label (``{"method": "ppo", "seed": 2}``)."""
+    resume_checkpoint: Mapped[str | None] = mapped_column(Text, default=None)
+    """The checkpoint the run's next worker continues from (set by a resume; None trains from the start)."""
+    resumes: Mapped[int] = mapped_column(Integer, default=0, server_default=text("0"))
+    """How many times the run was resumed."""
 
     tags: Mapped[list[RunTag]] = relationship(
         back_populates="run",

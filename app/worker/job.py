@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 
 from app.db import crud
 from app.db.engine import make_engine
-from app.run_config import build_train_config
+from app.run_config import build_train_config, checkpoint_interval
 from app.worker.recording import Heartbeat, RunRecorder, describe_exception, train_and_record
 from app.worker.recovery import this_host
 
@@ -75,8 +75,13 @@ def run_job(
             if run is None or run.status != "running":
                 return
             fields = crud.train_config_fields(run)
+            resume_from = run.resume_checkpoint
         try:
-            config = build_train_config(**fields, run_dir=str(Path(runs_dir) / str(run_id)))
+            config = build_train_config(
+                **fields,
+                run_dir=str(Path(runs_dir) / str(run_id)),
+                checkpoint_every_steps=checkpoint_interval(fields["total_steps"]),
+            )
         except (
             Exception
         ) as error:  # validated at submission; a stored row from an older version may not be
@@ -85,7 +90,7 @@ def run_job(
             )
             return
         heartbeat.start()
-        train_and_record(engine=engine, run_id=run_id, config=config)
+        train_and_record(engine=engine, run_id=run_id, config=config, resume_from=resume_from)
     finally:
         heartbeat.stop()
         engine.dispose()

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import queue
 import threading
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, cast
 
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session
@@ -28,21 +30,26 @@ class RunRecorder:
 
     def record(self, event: core.Event) -> bool:
         """Store ``event``; returns True when training should stop (cancel requested, or the run is gone)."""
+        return self.record_many([event])
+
+    def record_many(self, events: Sequence[core.Event]) -> bool:
+        """Store ``events`` in order, in one transaction; True when training should stop (see ``record``)."""
         try:
             with Session(self.engine) as session, session.begin():
-                if isinstance(event, core.Metrics):
-                    self._summary = crud.record_metrics(
-                        session=session,
-                        run_id=self.run_id,
-                        event=event,
-                        key_ids=self._key_ids,
-                        summary=self._summary,
-                    )
-                elif isinstance(event, core.CheckpointSaved):
-                    crud.record_checkpoint(session=session, run_id=self.run_id, event=event)
-                elif isinstance(event, core.RunFinished):
-                    crud.record_finished(session=session, run_id=self.run_id, event=event)
-                    return False
+                for event in events:
+                    if isinstance(event, core.Metrics):
+                        self._summary = crud.record_metrics(
+                            session=session,
+                            run_id=self.run_id,
+                            event=event,
+                            key_ids=self._key_ids,
+                            summary=self._summary,
+                        )
+                    elif isinstance(event, core.CheckpointSaved):
+                        crud.record_checkpoint(session=session, run_id=self.run_id, event=event)
+                    elif isinstance(event, core.RunFinished):
+                        crud.record_finished(session=session, run_id=self.run_id, event=event)
+                        return False
                 # Read in the same transaction as the write, under the write lock.
                 return crud.cancel_requested(session=session, run_id=self.run_id)
         except LookupError:  # the run was deleted meanwhile: nothing left to record for
@@ -67,6 +74,73 @@ class RunRecorder:
                 from_statuses=("running",),
                 error=error,
             )
+
+
+_CLOSE = object()
+"""Queued by ``BackgroundRecorder.close``: write what came before, then stop."""
+
+
+class BackgroundRecorder:
+    """Records a run's events from a writer thread, so training never waits on the store's round trips.
+
+    Events that arrive while a transaction commits are written together in the next one (a group commit): on
+    PostgreSQL, where one event's transaction is about seven round trips, training would otherwise wait for
+    each. The order of events is kept; at most ``max_pending`` wait (then ``submit`` blocks, so a slow store
+    slows training rather than filling memory), and a crash loses at most those.
+    """
+
+    MAX_BATCH = 64
+
+    def __init__(self, recorder: RunRecorder, *, max_pending: int = 256) -> None:
+        self.recorder = recorder
+        self._queue: queue.Queue[object] = queue.Queue(maxsize=max_pending)
+        self._stop = threading.Event()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(
+            target=self._write, name=f"rewardlab-recorder-{recorder.run_id}", daemon=True
+        )
+        self._thread.start()
+
+    def submit(self, event: core.Event) -> bool:
+        """Queue ``event``; True once a commit saw that training should stop (cancelled, or run deleted).
+
+        Raises:
+            Exception: what recording an earlier event raised.
+        """
+        self._raise_error()
+        self._queue.put(event)
+        return self._stop.is_set()
+
+    def close(self) -> bool:
+        """Write everything queued and stop the thread; whether training should have stopped (see submit)."""
+        self._queue.put(_CLOSE)
+        self._thread.join()
+        self._raise_error()
+        return self._stop.is_set()
+
+    def _raise_error(self) -> None:
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
+
+    def _write(self) -> None:
+        while True:
+            batch = [self._queue.get()]
+            while batch[-1] is not _CLOSE and len(batch) < self.MAX_BATCH:
+                try:
+                    batch.append(self._queue.get_nowait())
+                except queue.Empty:
+                    break
+            events = [cast(core.Event, item) for item in batch if item is not _CLOSE]
+            # After a stop or an error, nothing more is written: the trainer stops at its next event.
+            if events and not self._stop.is_set() and self._error is None:
+                try:
+                    if self.recorder.record_many(events):
+                        self._stop.set()
+                except Exception as error:
+                    self._error = error
+            if batch[-1] is _CLOSE:
+                return
 
 
 class Heartbeat(threading.Thread):
@@ -124,25 +198,34 @@ def train_and_record(
     run_id: int,
     config: core.TrainConfig,
     on_event: Callable[[core.Event], None] | None = None,
+    resume_from: str | None = None,
 ) -> str:
-    """Run ``core.train(config)``, recording every event; returns the final status.
+    """Run ``core.train(config)`` (from the checkpoint ``resume_from``, if given), recording every event
+    from a :class:`BackgroundRecorder`; returns the final status.
 
     ``finished`` after RunFinished; ``cancelled`` when a cancel was requested (the generator is closed, which
     stops core at the next event and releases its envs); ``failed`` with the error text when training or
     recording raised. KeyboardInterrupt is the caller's to handle (the generator is closed first).
     """
     recorder = RunRecorder(engine=engine, run_id=run_id)
-    events = core.train(config)
+    writer = BackgroundRecorder(recorder)
+    events = core.train(config, resume_from=resume_from)
     try:
+        stop = False
         for event in events:
             if on_event is not None:
                 on_event(event)
-            if recorder.record(event):
-                events.close()
-                recorder.mark("cancelled")
-                return "cancelled"
+            if writer.submit(event):
+                stop = True
+                break
+        events.close()
+        if writer.close() or stop:
+            recorder.mark("cancelled")
+            return "cancelled"
     except Exception as error:
         events.close()
+        with contextlib.suppress(Exception):  # the error being reported is the first one
+            writer.close()
         logger.exception("run %d failed", run_id)
         recorder.mark("failed", error=describe_exception(error))
         return "failed"

@@ -275,3 +275,10 @@ class DPBAShaping(RewardTransform):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.potential.load_state_dict(state["potential"])
+
+    def training_state(self) -> dict[str, Any]:
+        return {**super().training_state(), "optimizer": self.optimizer.state_dict()}
+
+    def load_training_state(self, state: dict[str, Any]) -> None:
+        super().load_training_state(state)
+        self.optimizer.load_state_dict(state["optimizer"])

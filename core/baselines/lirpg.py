@@ -285,3 +285,15 @@ class LirpgShaping(RewardTransform):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.intrinsic_net.load_state_dict(state["intrinsic_net"])
+
+    def training_state(self) -> dict[str, Any]:
+        return {
+            **super().training_state(),
+            "optimizer": self.intrinsic_optimizer.state_dict(),
+            "primary_scaler": self.primary_critic.scaler.state_dict(),
+        }
+
+    def load_training_state(self, state: dict[str, Any]) -> None:
+        super().load_training_state(state)
+        self.intrinsic_optimizer.load_state_dict(state["optimizer"])
+        self.primary_critic.scaler.load_state_dict(state["primary_scaler"])

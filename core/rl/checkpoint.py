@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import pickle
 from pathlib import Path
 from typing import Any
 
@@ -24,8 +25,13 @@ def save_checkpoint(
     normalizer: ObservationNormalizer,
     transform_state: dict[str, Any],
     env_steps: int,
+    training_state: dict[str, Any] | None = None,
 ) -> Path:
-    """Write a checkpoint atomically (temporary file, then rename) and return its path."""
+    """Write a checkpoint atomically (temporary file, then rename) and return its path.
+
+    ``training_state`` is what resuming needs beyond acting (:func:`load_training_state` reads it back).
+    Every value is a tensor or a plain Python value, so the file loads with ``weights_only=True``.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "format": CHECKPOINT_FORMAT,
@@ -43,14 +49,81 @@ def save_checkpoint(
         "obs_normalizer": {
             "enabled": normalizer.enabled,
             "clip": normalizer.clip,
-            "stats": normalizer.stats.state_dict(),
+            "stats": _tensors(normalizer.stats.state_dict()),
         },
         "transform": transform_state,
     }
+    if training_state is not None:
+        payload["training_state"] = _tensors(training_state)
     tmp = path.with_suffix(path.suffix + ".tmp")
     torch.save(payload, tmp)
     tmp.replace(path)
     return path
+
+
+def _tensors(value: Any) -> Any:
+    """numpy arrays (in nested dicts and lists) as tensors and numpy scalars as Python numbers:
+    ``torch.load(weights_only=True)`` refuses numpy objects."""
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(value.copy())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {k: _tensors(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_tensors(v) for v in value)
+    return value
+
+
+RESUME_CONFIG_IGNORED = ("run_dir", "checkpoint_every_steps", "device", "torch_threads")
+"""Config fields a resumed run may change: where and how often it saves, and where it computes."""
+
+
+def load_training_state(path: str | Path, config: TrainConfig) -> dict[str, Any]:
+    """The training state of a checkpoint, for resuming ``config``'s run from it.
+
+    Raises:
+        ValueError: the file is not a checkpoint, holds no training state (written before resuming
+            existed), or belongs to a run with another configuration (named field by field).
+    """
+    payload = torch.load(Path(path), map_location="cpu", weights_only=True)
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a RewardLab checkpoint")
+    state = payload.get("training_state")
+    if state is None:
+        raise ValueError(f"{path}: the checkpoint holds no training state to resume from")
+    saved = {k: v for k, v in payload["config"].items() if k not in RESUME_CONFIG_IGNORED}
+    wanted = {k: v for k, v in _config_to_dict(config).items() if k not in RESUME_CONFIG_IGNORED}
+    differ = sorted(
+        k for k in saved.keys() | wanted.keys() if _plain(saved.get(k)) != _plain(wanted.get(k))
+    )
+    if differ:
+        raise ValueError(
+            f"{path}: the checkpoint was written by a run with a different {', '.join(differ)}"
+        )
+    return state
+
+
+def checkpoint_resumable(path: str | Path) -> bool:
+    """Whether ``path`` is a checkpoint a run can resume from (it exists and holds a training state)."""
+    try:
+        payload = torch.load(Path(path), map_location="cpu", weights_only=True)
+    except (OSError, RuntimeError, EOFError, pickle.UnpicklingError):
+        return False
+    return (
+        isinstance(payload, dict)
+        and payload.get("format") == CHECKPOINT_FORMAT
+        and payload.get("training_state") is not None
+    )
+
+
+def _plain(value: Any) -> Any:
+    """Tuples and lists compare equal (a config read back from a file has lists)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
 
 
 def _config_to_dict(config: TrainConfig) -> dict[str, Any]:

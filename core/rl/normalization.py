@@ -89,3 +89,11 @@ class ReturnScaler:
         # Chan's batch update is exact, so one update with every step's return equals per-step updates.
         self.stats.update(returns.reshape(-1))
         return float(1.0 / np.sqrt(self.stats.var + self.epsilon))
+
+    def state_dict(self) -> dict[str, np.ndarray | float]:
+        """The running statistics (the per-env discounted sums belong to episodes a resumed run restarts)."""
+        return self.stats.state_dict()
+
+    def load_state_dict(self, state: dict[str, np.ndarray | float]) -> None:
+        self.stats.load_state_dict(state)
+        self.discounted = np.zeros_like(self.discounted)

@@ -20,7 +20,7 @@ from core.envs.registry import describe_env, make_env
 from core.envs.variables import EnvDescription
 from core.events import CheckpointSaved, Event, Metrics, RunFinished, helper_metric_key
 from core.rewards.expression import HelperInputs, HelperReward, compile_helper_reward
-from core.rl.checkpoint import save_checkpoint
+from core.rl.checkpoint import load_training_state, save_checkpoint
 from core.rl.networks import ActorCritic
 from core.rl.normalization import ObservationNormalizer, ReturnScaler
 from core.rl.ppo import PPOBatch, ppo_update
@@ -39,9 +39,19 @@ def num_iterations(config: TrainConfig) -> int:
     return max(1, math.ceil(config.total_steps / config.ppo.batch_size))
 
 
-def train_with_transform(config: TrainConfig, make_transform: TransformFactory) -> Iterator[Event]:
-    """Train PPO on the rewards ``make_transform`` decides, yielding an event after every iteration."""
+def train_with_transform(
+    config: TrainConfig,
+    make_transform: TransformFactory,
+    resume_from: str | Path | None = None,
+) -> Iterator[Event]:
+    """Train PPO on the rewards ``make_transform`` decides, yielding an event after every iteration.
+
+    ``resume_from`` (a checkpoint of this run) continues the run after the checkpoint's iteration with
+    every learner state restored; the envs start fresh episodes (their simulator state is not saved), and
+    the first Metrics event is the checkpoint's next iteration.
+    """
     ppo = config.ppo
+    resumed = None if resume_from is None else load_training_state(resume_from, config)
     torch.set_num_threads(config.torch_threads)
     torch.manual_seed(config.seed)
     device = torch.device(config.device)
@@ -54,7 +64,8 @@ def train_with_transform(config: TrainConfig, make_transform: TransformFactory) 
     helper_names = tuple(h.name for h in config.helpers)
     pool = make_env_pool(
         [lambda: make_env(config.env_id, delay=config.delay)] * ppo.num_envs,
-        seed=config.seed,
+        # A resumed run's envs get seeds of their own (the iteration's), so its episodes stay reproducible.
+        seed=config.seed if resumed is None else config.seed + 1_000 * int(resumed["iteration"]),
         mode=ppo.vector_mode,
     )
     try:
@@ -83,10 +94,28 @@ def train_with_transform(config: TrainConfig, make_transform: TransformFactory) 
         shaped_running = np.zeros(ppo.num_envs)
         recent_returns: deque[float] = deque(maxlen=SUMMARY_WINDOW)
         iterations = num_iterations(config)
-        next_checkpoint = config.checkpoint_every_steps or math.inf
-        start = time.perf_counter()
+        first_iteration, elapsed_before = 1, 0.0
+        if resumed is not None:
+            agent.load_state_dict(resumed["agent"])
+            optimizer.load_state_dict(resumed["optimizer"])
+            normalizer.stats.load_state_dict(resumed["obs_normalizer"])
+            scaler.load_state_dict(resumed["reward_scaler"])
+            transform.load_training_state(resumed["transform"])
+            restore_generators(
+                resumed["generators"],
+                actions=rng,
+                helpers=helper_rng,
+                shuffle=shuffle_generator,
+            )
+            recent_returns.extend(float(r) for r in resumed["recent_returns"])
+            collector.env_steps = int(resumed["env_steps"])
+            first_iteration = int(resumed["iteration"]) + 1
+            elapsed_before = float(resumed["elapsed_seconds"])
+        next_checkpoint = next_checkpoint_step(config, collector.env_steps)
+        start = time.perf_counter() - elapsed_before
+        steps_at_start, clock_at_start = collector.env_steps, time.perf_counter()
 
-        for iteration in range(1, iterations + 1):
+        for iteration in range(first_iteration, iterations + 1):
             # 1. Collect experience with the current policy (a numpy copy, for speed).
             lr = ppo.learning_rate * (1.0 - (iteration - 1) / iterations if ppo.anneal_lr else 1.0)
             for group in optimizer.param_groups:
@@ -159,7 +188,8 @@ def train_with_transform(config: TrainConfig, make_transform: TransformFactory) 
                 "rollout/primary_reward_mean": float(rollout.rewards.mean()),
                 "rollout/training_reward_mean": float(train_rewards_np.mean()),
                 "rollout/episodes": float(len(episodes)),
-                "time/steps_per_second": collector.env_steps / elapsed,
+                "time/steps_per_second": (collector.env_steps - steps_at_start)
+                / (time.perf_counter() - clock_at_start),
                 "time/elapsed_seconds": elapsed,
             }
             if episodes:
@@ -184,21 +214,66 @@ def train_with_transform(config: TrainConfig, make_transform: TransformFactory) 
                     normalizer=normalizer,
                     transform_state=transform.state_dict(),
                     env_steps=collector.env_steps,
+                    training_state={
+                        "iteration": iteration,
+                        "env_steps": collector.env_steps,
+                        "elapsed_seconds": time.perf_counter() - start,
+                        "agent": agent.state_dict(),
+                        "optimizer": optimizer.state_dict(),
+                        "obs_normalizer": normalizer.stats.state_dict(),
+                        "reward_scaler": scaler.state_dict(),
+                        "transform": transform.training_state(),
+                        "generators": generator_states(
+                            actions=rng, helpers=helper_rng, shuffle=shuffle_generator
+                        ),
+                        "recent_returns": list(recent_returns),
+                    },
                 )
-                while next_checkpoint <= collector.env_steps:
-                    next_checkpoint += config.checkpoint_every_steps or math.inf
+                next_checkpoint = next_checkpoint_step(config, collector.env_steps)
                 yield CheckpointSaved(env_steps=collector.env_steps, path=str(path))
 
         elapsed = time.perf_counter() - start
         summary = {
             "time/elapsed_seconds": elapsed,
-            "time/steps_per_second": collector.env_steps / elapsed,
+            "time/steps_per_second": collector.env_steps / max(elapsed, 1e-9),
         }
         if recent_returns:
             summary["rollout/episode_return"] = float(np.mean(recent_returns))
         yield RunFinished(env_steps=collector.env_steps, summary=summary)
     finally:
         pool.close()
+
+
+def next_checkpoint_step(config: TrainConfig, env_steps: int) -> float:
+    """The first multiple of ``checkpoint_every_steps`` above ``env_steps`` (inf when only the last is saved)."""
+    every = config.checkpoint_every_steps
+    return (env_steps // every + 1) * every if every else math.inf
+
+
+def generator_states(
+    *, actions: np.random.Generator, helpers: np.random.Generator, shuffle: torch.Generator
+) -> dict[str, object]:
+    """The random state a resumed run continues from: action sampling, helper noise, minibatch order,
+    and torch's global generator (network initialisation, dropout-free sampling in the methods)."""
+    return {
+        "actions": actions.bit_generator.state,
+        "helpers": helpers.bit_generator.state,
+        "shuffle": shuffle.get_state(),
+        "torch": torch.get_rng_state(),
+    }
+
+
+def restore_generators(
+    states: dict[str, object],
+    *,
+    actions: np.random.Generator,
+    helpers: np.random.Generator,
+    shuffle: torch.Generator,
+) -> None:
+    actions.bit_generator.state = states["actions"]
+    helpers.bit_generator.state = states["helpers"]
+    shuffle.set_state(states["shuffle"])  # type: ignore[arg-type]
+    torch.set_rng_state(states["torch"])  # type: ignore[arg-type]
 
 
 def transform_context(

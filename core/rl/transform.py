@@ -134,6 +134,15 @@ class RewardTransform:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         del state
 
+    def training_state(self) -> dict[str, Any]:
+        """Everything resuming the run needs of the transform: ``state_dict`` plus optimisers, running
+        statistics, counters and generators. Methods with more state than their reward extend it."""
+        return {"reward": self.state_dict()}
+
+    def load_training_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`training_state` for a resumed run (whose envs start fresh episodes)."""
+        self.load_state_dict(state["reward"])
+
 
 class NaiveShaping(RewardTransform):
     """Naive shaping: r_p + sum_i r_h_i, every helper weight fixed at 1."""

@@ -510,3 +510,27 @@ class ImplicitShaping(RewardTransform):
             model_state["helper_weight_base"] = torch.zeros(self.num_helpers)
             model_state["helper_weight_centre"] = torch.zeros(self.num_helpers)
         self.reward_model.load_state_dict(model_state)
+
+    def training_state(self) -> dict[str, Any]:
+        """φ and its Adam, the r_p scalers, the partition generator and the outer-step counter.
+
+        The outer step queued for the next batch (``pending``) is not kept: a resumed run skips that one step.
+        """
+        return {
+            **super().training_state(),
+            "optimizer": None if self.optimizer is None else self.optimizer.state_dict(),
+            "primary_scaler": self.primary_critic.scaler.state_dict(),
+            "primary_magnitude": self.primary_magnitude.state_dict(),
+            "partition_generator": self.partition_generator.get_state(),
+            "iterations": self.iterations,
+        }
+
+    def load_training_state(self, state: dict[str, Any]) -> None:
+        super().load_training_state(state)
+        if self.optimizer is not None:
+            self.optimizer.load_state_dict(state["optimizer"])
+        self.primary_critic.scaler.load_state_dict(state["primary_scaler"])
+        self.primary_magnitude.load_state_dict(state["primary_magnitude"])
+        self.partition_generator.set_state(state["partition_generator"])
+        self.iterations = int(state["iterations"])
+        self.pending = None

@@ -5,6 +5,7 @@
 import {
   ApiError,
   cancelRun,
+  resumeRun,
   createRollout,
   deleteRun,
   getRollout,
@@ -215,6 +216,18 @@ class RunPage {
     }
   }
 
+  /** Forget every point after ``step`` (a resumed run records them again). */
+  truncateAfter(step) {
+    for (const s of this.series.values()) {
+      let keep = s.steps.length;
+      while (keep > 0 && s.steps[keep - 1] > step) keep -= 1;
+      s.steps.length = keep;
+      s.values.length = keep;
+    }
+    this.loadedUpTo = Math.min(this.loadedUpTo, step);
+    this.scheduleRedraw();
+  }
+
   push(key, step, value) {
     let s = this.series.get(key);
     if (!s) {
@@ -234,6 +247,8 @@ class RunPage {
     this.progressHost = h("div", { class: "run-progress" });
     this.cancelButton = h("button", { type: "button", class: "btn btn-secondary", onclick: () => this.cancel() }, "Cancel run");
     this.deleteButton = h("button", { type: "button", class: "btn btn-danger", onclick: () => this.confirmDelete() }, "Delete run");
+    // An interrupted or failed service run (its worker was lost) continues from its newest checkpoint.
+    this.resumeButton = h("button", { type: "button", class: "btn btn-primary", hidden: true, onclick: () => this.resume() }, "Resume run");
     // The 3D rollout viewer: rolls out the latest checkpoint (seed 0) in the service's rollout worker, then
     // opens the live viser viewer in a new tab; links to the rollout's .viser recording appear below.
     this.viewerButton = h(
@@ -331,6 +346,7 @@ class RunPage {
           { class: "header-actions" },
           this.viewerButton,
           h("a", { class: "btn btn-secondary", href: runMetricsCsvUrl(run.id), download: `run-${run.id}-metrics.csv` }, "Download CSV"),
+          this.resumeButton,
           this.cancelButton,
           this.deleteButton,
         ),
@@ -424,6 +440,8 @@ class RunPage {
     setChildren(this.progressHost, progressBar(run));
     this.cancelButton.disabled = !ACTIVE.has(run.status) || run.cancel_requested;
     this.cancelButton.textContent = run.cancel_requested && ACTIVE.has(run.status) ? "Cancelling…" : "Cancel run";
+    this.resumeButton.hidden = !((run.status === "interrupted" || run.status === "failed") && run.source === "api");
+    this.resumeButton.disabled = false;
     if (run.error) {
       setChildren(this.errorBox, h("strong", {}, `Run ${run.status}: `), run.error);
       this.errorBox.hidden = false;
@@ -447,6 +465,7 @@ class RunPage {
       detail("Finished", formatDateTime(run.finished_at)),
       detail("Source", run.source),
       run.worker_pid ? detail("Worker", `pid ${run.worker_pid}`) : null,
+      run.resumes ? detail("Resumed", `${run.resumes}× from a checkpoint`) : null,
       run.run_dir ? detail("Folder", run.run_dir) : null,
     );
   }
@@ -495,6 +514,11 @@ class RunPage {
         this.renderStatus();
         if (!ACTIVE.has(data.status) || data.status === "running") this.refreshRunSoon();
         if (!ACTIVE.has(data.status)) this.refreshVerdicts();
+        break;
+      case "resumed":
+        // The store dropped the points after the checkpoint the run resumes from: drop them here too.
+        this.truncateAfter(data.from_step);
+        this.refresh();
         break;
       case "updated":
         this.run.tags = data.tags;
@@ -625,6 +649,19 @@ class RunPage {
     this.cancelButton.disabled = true;
     try {
       this.run = await cancelRun(this.runId);
+      this.renderStatus();
+    } catch (error) {
+      this.showActionError(error);
+      this.renderStatus();
+    }
+  }
+
+  async resume() {
+    this.actionError.hidden = true;
+    this.resumeButton.disabled = true;
+    try {
+      this.run = await resumeRun(this.runId);
+      this.truncateAfter(this.run.env_steps);
       this.renderStatus();
     } catch (error) {
       this.showActionError(error);

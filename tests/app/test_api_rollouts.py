@@ -110,12 +110,17 @@ def test_the_recording_downloads_and_viser_client_is_served_for_replay(hopper_fl
 
 def test_checkpoint_choices_and_errors(hopper_flow):
     client, run_id, _, _, _ = hopper_flow
+    # A service run saves a checkpoint every tenth of its steps: here after each of its two iterations.
+    returns = client.get(
+        f"/api/runs/{run_id}/metrics", params={"keys": "rollout/episode_return"}
+    ).json()["series"]["rollout/episode_return"]
+    best_step = returns["steps"][returns["values"].index(max(returns["values"]))]
     best = client.post(f"/api/runs/{run_id}/rollouts", json={"checkpoint": "best", "seed": 3})
-    assert best.status_code == 201 and best.json()["checkpoint_step"] == 128
+    assert best.status_code == 201 and best.json()["checkpoint_step"] == best_step
     by_step = client.post(f"/api/runs/{run_id}/rollouts", json={"checkpoint": 128, "seed": 1})
     assert by_step.status_code == 201 and by_step.json()["checkpoint"] == "128"
-    missing = client.post(f"/api/runs/{run_id}/rollouts", json={"checkpoint": 64})
-    assert missing.status_code == 422 and "128" in missing.json()["detail"]
+    missing = client.post(f"/api/runs/{run_id}/rollouts", json={"checkpoint": 96})
+    assert missing.status_code == 422 and "64, 128" in missing.json()["detail"]
     assert client.post("/api/runs/999/rollouts", json={}).status_code == 404
     assert client.get(f"/api/runs/{run_id}/rollouts/999").status_code == 404
     bad = client.post(f"/api/runs/{run_id}/rollouts", json={"checkpoint": "newest"})

@@ -7,9 +7,13 @@ FastAPI's SSE support sends a keep-alive comment when a stream has been quiet fo
 
 Event names: ``status`` ``{"run_id", "status", "error", "env_steps"}``, ``metrics`` ``{"run_id",
 "iteration", "env_steps", "values": {key: value}, "episodes": [{"env_steps", "return", "length"}]}``,
-``checkpoint`` ``{"run_id", "env_steps", "path"}``, ``worker`` ``{"run_id", "worker_pid"}`` (a worker
+``checkpoint`` ``{"run_id", "env_steps", "path"}``, ``resumed`` ``{"run_id", "from_step", "resumes"}`` (the
+run was queued again to continue from its checkpoint at ``from_step``: points after it were dropped), ``worker`` ``{"run_id", "worker_pid"}`` (a worker
 process started), ``cancel_requested`` ``{"run_id"}``, ``updated`` ``{"run_id", "tags", "notes"}`` and
 ``deleted`` ``{"run_id"}``.
+
+``metrics`` events are kept ``event_retention_s`` (:func:`app.db.crud.prune_events`): a reader away for
+longer reads the points it missed from ``GET /api/runs/{id}/metrics?after=``.
 """
 
 from __future__ import annotations

@@ -36,6 +36,7 @@ from app.db.engine import read_only
 from app.db.models import ACTIVE_STATUSES, Run
 from app.run_config import RunValidationError, validate_run_request
 from app.schemas import (
+    ErrorMessage,
     HelperVerdictPublic,
     HelperWeightSeries,
     HelperWeightsPublic,
@@ -87,6 +88,7 @@ def run_public(run: Run) -> RunPublic:
         summary=RunSummary.model_validate(run.summary or {}),
         sweep_id=run.sweep_id,
         sweep_point=run.sweep_point,
+        resumes=run.resumes or 0,
     )
 
 
@@ -288,6 +290,43 @@ def cancel_run(run_id: RunId, session: SessionDep, runner: RunnerDep) -> RunPubl
         assert flagged is not None  # it exists: read above, in the same write transaction
         public = run_public(flagged)
     runner.cancel(run_id)
+    return public
+
+
+@router.post(
+    "/{run_id}/resume",
+    status_code=status.HTTP_202_ACCEPTED,
+    responses={
+        **_NOT_FOUND_RESPONSE,
+        status.HTTP_409_CONFLICT: {
+            "model": ErrorMessage,
+            "description": "The run is not interrupted or failed (a queued, running, cancelled or "
+            "finished run cannot resume), or it was trained by ``rewardlab train`` rather than by the "
+            "service.",
+        },
+    },
+)
+def resume_run(run_id: RunId, session: SessionDep, runner: RunnerDep) -> RunPublic:
+    """Queue an interrupted or failed run again; it continues from its newest checkpoint (or from the start
+    if it saved none). What it recorded after that checkpoint is dropped, so every step is recorded once; live
+    streams get a ``resumed`` event with ``from_step``."""
+    with session.begin():
+        run = run_or_404(session, run_id)
+        if run.source != "api":
+            raise HTTPException(
+                status_code=status.HTTP_409_CONFLICT,
+                detail=f"Run {run_id} was trained by `rewardlab train`, not by the service: "
+                "the service cannot resume it",
+            )
+        try:
+            resumed = crud.resume_run(
+                session=session, run_id=run_id, checkpoint_usable=core.checkpoint_resumable
+            )
+        except crud.NotResumableError as error:
+            raise HTTPException(status_code=status.HTTP_409_CONFLICT, detail=str(error)) from None
+        assert resumed is not None  # it exists: read above, in the same write transaction
+        public = run_public(resumed.run)
+    runner.start(run_id)
     return public
 
 
