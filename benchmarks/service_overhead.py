@@ -35,7 +35,7 @@ import core
 from app.db import crud
 from app.db.engine import make_engine
 from app.db.schema import upgrade_schema
-from app.worker.recording import Heartbeat, train_and_record
+from app.worker.recording import Heartbeat, RunRecorder, train_and_record
 
 LOOPBACK = "127.0.0.1"
 
@@ -50,8 +50,10 @@ def _train_plain(config: core.TrainConfig) -> float:
     return time.perf_counter() - start
 
 
-def _train_recorded(config: core.TrainConfig, database_url: str) -> float:
-    """core.train with every event recorded exactly as a worker does (``train_and_record``, heartbeat)."""
+def _train_recorded(config: core.TrainConfig, database_url: str, *, batched: bool = True) -> float:
+    """core.train with every event recorded exactly as a worker does (``train_and_record``: events grouped
+    into a transaction every quarter second, heartbeat), or with ``batched=False`` one transaction per event
+    (the recorder before grouping, for comparison)."""
     engine = make_engine(database_url, pool_size=2)
     upgrade_schema(engine)
     with Session(engine) as session, session.begin():
@@ -72,7 +74,13 @@ def _train_recorded(config: core.TrainConfig, database_url: str) -> float:
     heartbeat = Heartbeat(engine=engine, run_id=run_id, interval_s=2.0)
     heartbeat.start()
     start = time.perf_counter()
-    status = train_and_record(engine=engine, run_id=run_id, config=config)
+    if batched:
+        status = train_and_record(engine=engine, run_id=run_id, config=config)
+    else:
+        recorder = RunRecorder(engine=engine, run_id=run_id)
+        for event in core.train(config):
+            recorder.record(event)
+        status = "finished"
     elapsed = time.perf_counter() - start
     heartbeat.stop()
     engine.dispose()
@@ -102,16 +110,24 @@ def bench_training(rounds: int) -> None:
     print("1. training with metric storage vs core.train alone (alternating rounds, one thread)")
     for label, config in cases.items():
         _train_plain(dataclasses.replace(config, total_steps=config.ppo.batch_size))  # warm up
-        plain, recorded = [], []
+        plain, recorded, synchronous = [], [], []
         with tempfile.TemporaryDirectory() as folder:
             for i in range(rounds):
                 plain.append(_train_plain(config))
                 recorded.append(_train_recorded(config, _store_url(Path(folder), f"r{i}")))
+                synchronous.append(
+                    _train_recorded(config, _store_url(Path(folder), f"s{i}"), batched=False)
+                )
         ratio = statistics.median(recorded) / statistics.median(plain)
+        sync_ratio = statistics.median(synchronous) / statistics.median(plain)
         print(f"   {label}: {config.total_steps} steps")
         print(f"     core.train alone  {_fmt(plain)} s   with storage {_fmt(recorded)} s")
         print(
             f"     slowdown {100 * (ratio - 1):+.1f}% (target <= +5%)  [median ratio {ratio:.3f}]"
+        )
+        print(
+            f"     one transaction per event (the recorder before batching): "
+            f"{_fmt(synchronous)} s, slowdown {100 * (sync_ratio - 1):+.1f}%"
         )
 
 

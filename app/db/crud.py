@@ -528,91 +528,112 @@ def record_metrics(
     key_ids: dict[str, int] | None = None,
     summary: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Store one Metrics event in one transaction's worth of statements: points, episodes, run row, event.
+    """Store one Metrics event (see :func:`record_metrics_many`); returns the new summary."""
+    return record_metrics_many(
+        session=session, run_id=run_id, events=[event], key_ids=key_ids, summary=summary
+    )
 
-    This runs after every training iteration, so it is lean: Core statements, the points and episodes
-    inserted through the driver's ``executemany``, and two caches a worker keeps for its run, ``key_ids``
-    (metric key ids) and ``summary`` (the run's summary so far, which only its recorder writes; read from
-    the row when None). Returns the new summary.
+
+def record_metrics_many(
+    *,
+    session: Session,
+    run_id: int,
+    events: Sequence[core.Metrics],
+    key_ids: dict[str, int] | None = None,
+    summary: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Store Metrics events, in order: their points, episodes and stream events, and the run row's progress.
+
+    This runs on the training path, so it is lean: Core statements, one insert of the points, one of the
+    episodes and one of the stream events however many events there are (a worker groups the events of a
+    quarter second: on PostgreSQL every statement is a round trip), one update of the run row, and two
+    caches a worker keeps for its run, ``key_ids`` (metric key ids) and ``summary`` (the run's summary so far,
+    which only its recorder writes; read from the row when None). Returns the new summary.
     """
     if summary is None:
         summary = session.scalar(select(Run.summary).where(Run.id == run_id))
     if summary is None:
         raise LookupError(f"run {run_id} no longer exists")
-    values = {k: float(v) for k, v in event.values.items() if math.isfinite(v)}
-    if values:
-        ids = metric_key_ids(session=session, names=list(values), cache=key_ids)
-        _insert_many(
-            session,
-            METRIC_POINTS,
-            [
-                {"run_id": run_id, "key_id": ids[k], "step": event.env_steps, "value": v}
-                for k, v in values.items()
-            ],
-        )
     summary = dict(summary)
-    first_episode = int(summary.get("episodes", 0)) + 1
-    if event.episodes:
-        _insert_many(
-            session,
-            EPISODE_POINTS,
-            [
-                {
-                    "run_id": run_id,
-                    "number": first_episode + i,
-                    "env_steps": episode.env_steps,
-                    "episode_return": float(episode.episode_return),
-                    "length": int(episode.length),
-                }
-                for i, episode in enumerate(event.episodes)
-            ],
-        )
-    summary["episodes"] = first_episode - 1 + len(event.episodes)
-    if "rollout/episode_return" in values:
-        summary["latest_return"] = values["rollout/episode_return"]
-    for key, name in (
-        ("time/steps_per_second", "steps_per_second"),
-        ("time/elapsed_seconds", "elapsed_seconds"),
-    ):
-        if key in values:
-            summary[name] = values[key]
     nonfinite = dict(summary.get("helper_nonfinite", {}))
     prefix = HELPER_NONFINITE_KEY + "/"
-    for key, value in values.items():
-        if key.startswith(prefix):
-            helper = key[len(prefix) :]
-            nonfinite[helper] = int(nonfinite.get(helper, 0) + value)
+    point_rows: list[dict[str, Any]] = []
+    episode_rows: list[dict[str, Any]] = []
+    event_rows: list[dict[str, Any]] = []
+    now = utc_now()
+    for event in events:
+        values = {k: float(v) for k, v in event.values.items() if math.isfinite(v)}
+        if values:
+            ids = metric_key_ids(session=session, names=list(values), cache=key_ids)
+            point_rows += [
+                {"run_id": run_id, "key_id": ids[k], "step": event.env_steps, "value": v}
+                for k, v in values.items()
+            ]
+        first_episode = int(summary.get("episodes", 0)) + 1
+        episode_rows += [
+            {
+                "run_id": run_id,
+                "number": first_episode + i,
+                "env_steps": episode.env_steps,
+                "episode_return": float(episode.episode_return),
+                "length": int(episode.length),
+            }
+            for i, episode in enumerate(event.episodes)
+        ]
+        summary["episodes"] = first_episode - 1 + len(event.episodes)
+        if "rollout/episode_return" in values:
+            summary["latest_return"] = values["rollout/episode_return"]
+        for key, name in (
+            ("time/steps_per_second", "steps_per_second"),
+            ("time/elapsed_seconds", "elapsed_seconds"),
+        ):
+            if key in values:
+                summary[name] = values[key]
+        for key, value in values.items():
+            if key.startswith(prefix):
+                helper = key[len(prefix) :]
+                nonfinite[helper] = int(nonfinite.get(helper, 0) + value)
+        event_rows.append(
+            {
+                "run_id": run_id,
+                "kind": "metrics",
+                "created_at": now,
+                "payload": {
+                    "run_id": run_id,
+                    "iteration": event.iteration,
+                    "env_steps": event.env_steps,
+                    "values": values,
+                    "episodes": [
+                        {"env_steps": e.env_steps, "return": e.episode_return, "length": e.length}
+                        for e in event.episodes
+                    ],
+                },
+            }
+        )
+    if not events:
+        return summary
     if nonfinite:
         summary["helper_nonfinite"] = nonfinite
     updated: CursorResult[Any] = session.execute(  # type: ignore[assignment]
         RUNS.update()
         .where(RUNS.c.id == run_id)
         .values(
-            env_steps=event.env_steps,
-            iteration=event.iteration,
+            env_steps=events[-1].env_steps,
+            iteration=events[-1].iteration,
             summary=summary,
-            heartbeat_at=utc_now(),
+            heartbeat_at=now,
         )
     )
     if (
         updated.rowcount != 1
     ):  # deleted since the summary was cached (the points' foreign key would fail)
         raise LookupError(f"run {run_id} no longer exists")
-    append_event(
-        session=session,
-        run_id=run_id,
-        kind="metrics",
-        payload={
-            "run_id": run_id,
-            "iteration": event.iteration,
-            "env_steps": event.env_steps,
-            "values": values,
-            "episodes": [
-                {"env_steps": e.env_steps, "return": e.episode_return, "length": e.length}
-                for e in event.episodes
-            ],
-        },
-    )
+    if point_rows:
+        _insert_many(session, METRIC_POINTS, point_rows)
+    if episode_rows:
+        _insert_many(session, EPISODE_POINTS, episode_rows)
+    # Through SQLAlchemy (it serialises the JSON payloads); one statement for all of them.
+    session.execute(RUN_EVENTS.insert(), event_rows)
     return summary
 
 
@@ -625,6 +646,9 @@ def _insert_many(session: Session, table: Table, rows: list[dict[str, Any]]) -> 
     once per table and dialect."""
     connection = session.connection()
     dialect = connection.dialect
+    if dialect.name == "postgresql":
+        _insert_unnest(connection, table, rows)
+        return
     compiled = _INSERT_SQL.get((table.name, dialect.name))
     if compiled is None:
         statement = table.insert().values({name: bindparam(name) for name in rows[0]})
@@ -636,6 +660,32 @@ def _insert_many(session: Session, table: Table, rows: list[dict[str, Any]]) -> 
     cursor = connection.connection.dbapi_connection.cursor()  # type: ignore[union-attr]
     try:
         cursor.executemany(sql, parameters)
+    finally:
+        cursor.close()
+
+
+def _insert_unnest(connection: Any, table: Table, rows: list[dict[str, Any]]) -> None:
+    """PostgreSQL: ``INSERT ... SELECT * FROM unnest(array, array, ...)``, one statement with one array per
+    column. psycopg's executemany sends one INSERT per row (pipelined, but the server still runs each): at a
+    few hundred rows per flush that is most of the recording's cost."""
+    names = list(rows[0])
+    key = (table.name, "postgresql-unnest", tuple(names))
+    compiled = _INSERT_SQL.get(key)
+    if compiled is None:
+        dialect = connection.dialect
+        types = [table.c[name].type.compile(dialect=dialect) for name in names]
+        sql = (
+            f"INSERT INTO {table.name} ({', '.join(names)}) SELECT * FROM unnest("
+            + ", ".join(f"%s::{type_}[]" for type_ in types)
+            + ")"
+        )
+        compiled = _INSERT_SQL[key] = (sql, tuple(names))
+    sql, order = compiled
+    assert order is not None
+    columns = [[row[name] for row in rows] for name in order]
+    cursor = connection.connection.dbapi_connection.cursor()
+    try:
+        cursor.execute(sql, columns)
     finally:
         cursor.close()
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-import queue
 import threading
+import time
 from collections.abc import Callable, Sequence
-from typing import Any, cast
+from typing import Any
 
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session
@@ -36,16 +36,21 @@ class RunRecorder:
         """Store ``events`` in order, in one transaction; True when training should stop (see ``record``)."""
         try:
             with Session(self.engine) as session, session.begin():
-                for event in events:
+                metrics: list[core.Metrics] = []
+                for event in [*events, None]:
                     if isinstance(event, core.Metrics):
-                        self._summary = crud.record_metrics(
+                        metrics.append(event)
+                        continue
+                    if metrics:  # a run of Metrics events: recorded together, in order
+                        self._summary = crud.record_metrics_many(
                             session=session,
                             run_id=self.run_id,
-                            event=event,
+                            events=metrics,
                             key_ids=self._key_ids,
                             summary=self._summary,
                         )
-                    elif isinstance(event, core.CheckpointSaved):
+                        metrics = []
+                    if isinstance(event, core.CheckpointSaved):
                         crud.record_checkpoint(session=session, run_id=self.run_id, event=event)
                     elif isinstance(event, core.RunFinished):
                         crud.record_finished(session=session, run_id=self.run_id, event=event)
@@ -76,71 +81,43 @@ class RunRecorder:
             )
 
 
-_CLOSE = object()
-"""Queued by ``BackgroundRecorder.close``: write what came before, then stop."""
+class BatchingRecorder:
+    """Records a run's events in groups: one transaction per ``flush_interval_s`` rather than per event.
 
-
-class BackgroundRecorder:
-    """Records a run's events from a writer thread, so training never waits on the store's round trips.
-
-    Events that arrive while a transaction commits are written together in the next one (a group commit): on
-    PostgreSQL, where one event's transaction is about seven round trips, training would otherwise wait for
-    each. The order of events is kept; at most ``max_pending`` wait (then ``submit`` blocks, so a slow store
-    slows training rather than filling memory), and a crash loses at most those.
+    A transaction costs the same few round trips however many events it holds (about seven on PostgreSQL,
+    2.8 ms on loopback), so at rollouts of a few milliseconds a transaction per event slows training by a
+    fifth. Events are kept in order; the first one, checkpoints and the end are written at once (the
+    dashboard sees a new run's first point without waiting); the rest wait at most ``flush_interval_s``,
+    which is also how late a cancel is noticed and what a crash can lose (a resume repeats from the last
+    checkpoint anyway). A writer thread was measured instead and was slower: its GIL hand-offs cost the
+    training thread more than the round trips did.
     """
 
-    MAX_BATCH = 64
-
-    def __init__(self, recorder: RunRecorder, *, max_pending: int = 256) -> None:
+    def __init__(self, recorder: RunRecorder, *, flush_interval_s: float = 0.25) -> None:
         self.recorder = recorder
-        self._queue: queue.Queue[object] = queue.Queue(maxsize=max_pending)
-        self._stop = threading.Event()
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(
-            target=self._write, name=f"rewardlab-recorder-{recorder.run_id}", daemon=True
-        )
-        self._thread.start()
+        self.flush_interval_s = flush_interval_s
+        self._pending: list[core.Event] = []
+        self._last_flush: float | None = None
 
     def submit(self, event: core.Event) -> bool:
-        """Queue ``event``; True once a commit saw that training should stop (cancelled, or run deleted).
+        """Record ``event`` (now or with the next group); True when training should stop (see ``record``)."""
+        self._pending.append(event)
+        now = time.monotonic()
+        if (
+            self._last_flush is None
+            or now - self._last_flush >= self.flush_interval_s
+            or not isinstance(event, core.Metrics)
+        ):
+            return self.flush()
+        return False
 
-        Raises:
-            Exception: what recording an earlier event raised.
-        """
-        self._raise_error()
-        self._queue.put(event)
-        return self._stop.is_set()
-
-    def close(self) -> bool:
-        """Write everything queued and stop the thread; whether training should have stopped (see submit)."""
-        self._queue.put(_CLOSE)
-        self._thread.join()
-        self._raise_error()
-        return self._stop.is_set()
-
-    def _raise_error(self) -> None:
-        if self._error is not None:
-            error, self._error = self._error, None
-            raise error
-
-    def _write(self) -> None:
-        while True:
-            batch = [self._queue.get()]
-            while batch[-1] is not _CLOSE and len(batch) < self.MAX_BATCH:
-                try:
-                    batch.append(self._queue.get_nowait())
-                except queue.Empty:
-                    break
-            events = [cast(core.Event, item) for item in batch if item is not _CLOSE]
-            # After a stop or an error, nothing more is written: the trainer stops at its next event.
-            if events and not self._stop.is_set() and self._error is None:
-                try:
-                    if self.recorder.record_many(events):
-                        self._stop.set()
-                except Exception as error:
-                    self._error = error
-            if batch[-1] is _CLOSE:
-                return
+    def flush(self) -> bool:
+        """Write what is pending in one transaction; True when training should stop."""
+        self._last_flush = time.monotonic()
+        if not self._pending:
+            return False
+        events, self._pending = self._pending, []
+        return self.recorder.record_many(events)
 
 
 class Heartbeat(threading.Thread):
@@ -201,31 +178,32 @@ def train_and_record(
     resume_from: str | None = None,
 ) -> str:
     """Run ``core.train(config)`` (from the checkpoint ``resume_from``, if given), recording every event
-    from a :class:`BackgroundRecorder`; returns the final status.
+    through a :class:`BatchingRecorder`; returns the final status.
 
     ``finished`` after RunFinished; ``cancelled`` when a cancel was requested (the generator is closed, which
     stops core at the next event and releases its envs); ``failed`` with the error text when training or
     recording raised. KeyboardInterrupt is the caller's to handle (the generator is closed first).
     """
     recorder = RunRecorder(engine=engine, run_id=run_id)
-    writer = BackgroundRecorder(recorder)
+    batches = BatchingRecorder(recorder)
     events = core.train(config, resume_from=resume_from)
     try:
-        stop = False
         for event in events:
             if on_event is not None:
                 on_event(event)
-            if writer.submit(event):
-                stop = True
-                break
-        events.close()
-        if writer.close() or stop:
+            if batches.submit(event):
+                events.close()
+                recorder.mark("cancelled")
+                return "cancelled"
+        if batches.flush():  # a generator that ended without RunFinished
             recorder.mark("cancelled")
             return "cancelled"
     except Exception as error:
         events.close()
-        with contextlib.suppress(Exception):  # the error being reported is the first one
-            writer.close()
+        with contextlib.suppress(
+            Exception
+        ):  # keep the points before the error; report the error itself
+            batches.flush()
         logger.exception("run %d failed", run_id)
         recorder.mark("failed", error=describe_exception(error))
         return "failed"

@@ -1,4 +1,4 @@
-"""The worker's background recorder: every event stored in order, a cancel seen, an error passed on."""
+"""The worker's batching recorder: every event stored once and in order, a cancel seen, the first point at once."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import core
 from app.db import crud
 from app.db.engine import make_engine
 from app.db.models import MetricPoint, RunEvent
-from app.worker.recording import BackgroundRecorder, RunRecorder
+from app.worker.recording import BatchingRecorder, RunRecorder
 from tests.service_fixtures import submit
 
 
@@ -24,63 +24,59 @@ def metrics(iteration: int) -> core.Metrics:
 def recorder(client, settings):
     run_id = submit(client)
     engine = make_engine(settings.database_url, pool_size=2)
-    with crud_session(engine) as session, session.begin():
+    with Session(engine) as session, session.begin():
         crud.claim_run(session=session, run_id=run_id, runner_pid=1, host="h", run_dir="/tmp/x")
     yield RunRecorder(engine=engine, run_id=run_id)
     engine.dispose()
 
 
-def crud_session(engine):
-    return Session(engine)
+def stored_steps(recorder: RunRecorder) -> list[int]:
+    with Session(recorder.engine) as session:
+        return sorted(
+            session.scalars(
+                select(MetricPoint.step).where(MetricPoint.run_id == recorder.run_id)
+            ).all()
+        )
 
 
-def test_every_event_is_stored_in_order_and_the_run_finishes(recorder):
-    writer = BackgroundRecorder(
-        recorder, max_pending=4
-    )  # a small queue: submit waits on the writer
-    for iteration in range(1, 201):
-        assert writer.submit(metrics(iteration)) is False
-    writer.submit(core.RunFinished(env_steps=64 * 200, summary={}))
-    assert writer.close() is False
-    with crud_session(recorder.engine) as session:
-        steps = session.scalars(
-            select(MetricPoint.step).where(MetricPoint.run_id == recorder.run_id)
-        ).all()
-        kinds = session.scalars(
-            select(RunEvent.kind)
+def test_events_are_grouped_kept_in_order_and_the_end_is_written_at_once(recorder):
+    batches = BatchingRecorder(recorder, flush_interval_s=3600)  # nothing flushes by time here
+    assert batches.submit(metrics(1)) is False
+    assert stored_steps(recorder) == [64]  # the first point is written at once
+    for iteration in range(2, 101):
+        batches.submit(metrics(iteration))
+    assert stored_steps(recorder) == [64]  # the rest wait for the group...
+    batches.submit(core.RunFinished(env_steps=64 * 100, summary={}))  # ... which the end writes
+    assert stored_steps(recorder) == [64 * i for i in range(1, 101)]
+    with Session(recorder.engine) as session:
+        events = session.scalars(
+            select(RunEvent.payload)
             .where(RunEvent.run_id == recorder.run_id, RunEvent.kind == "metrics")
             .order_by(RunEvent.id)
         ).all()
         run = crud.read_run(session=session, run_id=recorder.run_id)
-        assert run is not None and run.status == "finished" and run.iteration == 200
-    assert sorted(steps) == [64 * i for i in range(1, 201)] and len(kinds) == 200
+    assert [e["iteration"] for e in events] == list(range(1, 101))
+    assert run is not None and run.status == "finished" and run.iteration == 100
 
 
-def test_a_cancel_is_seen_by_a_later_submit(recorder):
-    writer = BackgroundRecorder(recorder)
-    writer.submit(metrics(1))
-    with crud_session(recorder.engine) as session, session.begin():
+def test_a_group_is_written_once_the_interval_has_passed(recorder):
+    batches = BatchingRecorder(recorder, flush_interval_s=0.0)
+    for iteration in range(1, 6):
+        batches.submit(metrics(iteration))
+        assert stored_steps(recorder)[-1] == 64 * iteration
+
+
+def test_a_cancel_is_seen_at_the_next_write(recorder):
+    batches = BatchingRecorder(recorder, flush_interval_s=3600)
+    batches.submit(metrics(1))
+    with Session(recorder.engine) as session, session.begin():
         crud.request_cancel(session=session, run_id=recorder.run_id)
-    stopped = False
-    for iteration in range(2, 2000):
-        if writer.submit(metrics(iteration)):
-            stopped = True
-            break
-    assert stopped
-    assert writer.close() is True
-
-
-def test_a_recording_error_reaches_the_trainer_and_nothing_more_is_written(recorder):
-    writer = BackgroundRecorder(recorder)
-    writer.submit(metrics(1))
-    writer.submit(metrics(1))  # the same step again: the points' primary key refuses it
-    with pytest.raises(Exception, match=r"UNIQUE constraint|duplicate key"):
-        writer.close()
-    with crud_session(recorder.engine) as session:
+    assert batches.submit(metrics(2)) is False  # grouped, not written yet
+    assert batches.flush() is True
+    with Session(recorder.engine) as session:
         count = session.scalar(
             select(func.count())
             .select_from(MetricPoint)
             .where(MetricPoint.run_id == recorder.run_id)
         )
-    # Both events came in one batch (one transaction) or the second alone: either way the first is kept once.
-    assert count in (0, 1)
+    assert count == 2
