@@ -70,7 +70,7 @@ def test_a_cli_run_stops_when_cancelled_from_the_service(
         )
     )
     trainer.start()
-    run_id = poll(lambda: _running_cli_run(client), timeout=30)
+    run_id = poll(lambda: _running_cli_run(client), timeout=120)
     client.post(f"/api/runs/{run_id}/cancel")
     trainer.join(timeout=15)
     assert not trainer.is_alive()
@@ -101,7 +101,7 @@ def test_a_killed_cli_run_is_marked_failed_by_the_running_service(
         env={**os.environ, "REWARDLAB_HEARTBEAT_INTERVAL_S": "0.5"},
     )
     try:
-        run_id = poll(lambda: _running_cli_run(client), timeout=30)
+        run_id = poll(lambda: _running_cli_run(client), timeout=120)
         cli.send_signal(signal.SIGKILL)
         cli.wait(timeout=5)
     finally:

@@ -97,7 +97,7 @@ def test_a_killed_service_leaves_no_run_running(tmp_path, settings, make_client,
         stderr=subprocess.DEVNULL,
     )
     try:
-        poll(lambda: _healthy(url), timeout=30)
+        poll(lambda: _healthy(url), timeout=120)
         body = {
             "env": "CartPole-v1",
             "method": "ppo",
@@ -105,7 +105,7 @@ def test_a_killed_service_leaves_no_run_running(tmp_path, settings, make_client,
             "config": {"num_steps": 64, "num_minibatches": 2},
         }
         run_id = httpx.post(url + "/api/runs", json=body).json()["id"]
-        run = poll(lambda: _running_with_progress(url, run_id), timeout=30)
+        run = poll(lambda: _running_with_progress(url, run_id), timeout=120)
         worker_pid = run["worker_pid"]
         service.send_signal(signal.SIGKILL)
         service.wait(timeout=5)
@@ -115,7 +115,7 @@ def test_a_killed_service_leaves_no_run_running(tmp_path, settings, make_client,
             service.wait()
 
     # The orphaned worker notices within a heartbeat, records why, and exits.
-    poll(lambda: not pid_alive(worker_pid), timeout=5)
+    poll(lambda: not pid_alive(worker_pid), timeout=60)
     client = make_client(settings, runner=fake_runner)  # the restarted service
     assert client.get("/api/runs", params={"status": "running"}).json()["count"] == 0
     run = client.get(f"/api/runs/{run_id}").json()

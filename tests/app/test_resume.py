@@ -114,7 +114,7 @@ def train_until_killed(tmp_path: Path, port: int) -> tuple[int, dict[str, Any]]:
         process.send_signal(signal.SIGKILL)
         process.wait(timeout=10)
     # The orphaned worker notices within a heartbeat that its service is gone, and exits.
-    wait_until(lambda: not pid_alive(run["worker_pid"]), timeout=30)
+    wait_until(lambda: not pid_alive(run["worker_pid"]), timeout=120)
     return run_id, run
 
 
