@@ -319,8 +319,12 @@ def test_a_run_trains_as_a_ray_task_to_finished_with_the_metrics_core_yields(ser
     stored = {k: (v["steps"], v["values"]) for k, v in stored.items() if not k.startswith("time/")}
     assert stored == in_process_metrics(run_body(), tmp_path / "in-process")
     assert (service.root / "runs" / str(run_id) / "checkpoints").is_dir()
-    status = service.runner.status(run_id)
-    assert status.state == "exited" and status.host == this_host()
+    # The worker records "finished" before its task returns: on a busy machine Ray reports the end later.
+    status = wait_until(
+        lambda: (s := service.runner.status(run_id)).state == "exited" and s,
+        timeout=EXITS_WITHIN_S,
+    )
+    assert status.host == this_host()
     assert status.pid is not None and status.pid != os.getpid()
     assert service.runner.status(10_000).state == "not_started"
 
