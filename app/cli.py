@@ -535,13 +535,10 @@ def _run_reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) ->
             raise
         finally:
             recorder.stop("interrupted", "the reproduction ended before this run finished")
+    # Every task with finished runs, not only this command's: a grid runs one task per command, and each
+    # command's report must not drop the tables of the tasks before it.
     files = write_report(
-        experiment,
-        out_dir=args.out,
-        seeds=seeds,
-        steps=steps,
-        env_ids=tasks,
-        statistic=args.statistic,
+        experiment, out_dir=args.out, seeds=seeds, steps=steps, statistic=args.statistic
     )
     print(f"curves: {files.curves_csv}")
     for figure in files.figures:

@@ -198,8 +198,8 @@ def write_report(
 ) -> ReportFiles:
     """Write ``curves.csv``, ``<env_id>.png`` per task and ``results.md`` under ``<out_dir>/<experiment>``.
 
-    Only runs with a CSV are reported; ``missing_runs`` counts the others. ``env_ids`` restricts the report to
-    some of the experiment's tasks. ``statistic`` aggregates seeds by IQM with a 95% bootstrap interval or by
+    Only runs with a CSV are reported (a task without any is left out); ``missing_runs`` counts the others.
+    ``env_ids`` restricts the report to some of the experiment's tasks. ``statistic`` aggregates seeds by IQM with a 95% bootstrap interval or by
     mean ± standard error.
     """
     if statistic not in ("iqm", "mean"):
@@ -265,7 +265,12 @@ def write_report(
     ]
     if missing:
         lines += [f"{missing} of {len(runs)} runs have not finished yet and are left out.", ""]
-    for env_id in [e for e in experiment.env_ids if not env_ids or e in env_ids]:
+    reported = [
+        e
+        for e in experiment.env_ids
+        if (not env_ids or e in env_ids) and any(key[0] == e for key in loaded)
+    ]
+    for env_id in reported:  # a task with no finished run yet has nothing to show
         figure = Figure(figsize=(6.0, 4.0), dpi=120)
         FigureCanvasAgg(figure)
         axes = figure.add_subplot()
