@@ -329,12 +329,15 @@ def resume_run(
         raise NotResumableError(
             f"run {run_id} is {run.status}; only an {' or '.join(RESUMABLE_STATUSES)} run can be resumed"
         )
-    usable = [
-        (steps, path)
-        for steps, path in read_checkpoints(session=session, run_id=run_id)
-        if checkpoint_usable(path)
-    ]
-    from_step, checkpoint = usable[-1] if usable else (0, None)
+    # Newest first, stopping at the first usable one: checking a checkpoint loads the whole file.
+    from_step, checkpoint = next(
+        (
+            (steps, path)
+            for steps, path in reversed(read_checkpoints(session=session, run_id=run_id))
+            if checkpoint_usable(path)
+        ),
+        (0, None),
+    )
     session.execute(
         delete(MetricPoint).where(MetricPoint.run_id == run_id, MetricPoint.step > from_step)
     )
