@@ -140,7 +140,8 @@ def test_a_run_interrupted_by_a_killed_service_resumes_and_finishes_exactly_once
             p.name for p in (tmp_path / "runs" / str(run_id) / "checkpoints").iterdir()
         )
         checkpoint_step = int(checkpoints[-1].removeprefix("step_").removesuffix(".pt"))
-        assert checkpoint_step < recorded_steps[-1]  # some iterations came after it: they must go
+        # Usually iterations came after it (they must go); the kill may also land just after a checkpoint.
+        assert checkpoint_step <= recorded_steps[-1]
 
         response = client.post(f"/api/runs/{run_id}/resume")
         assert response.status_code == 202, response.text
