@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import dataclasses
 import os
 import re
@@ -35,6 +36,7 @@ import core
 from app.db import crud
 from app.db.engine import make_engine
 from app.db.schema import upgrade_schema
+from app.worker import recording
 from app.worker.recording import Heartbeat, RunRecorder, train_and_record
 
 LOOPBACK = "127.0.0.1"
@@ -50,10 +52,42 @@ def _train_plain(config: core.TrainConfig) -> float:
     return time.perf_counter() - start
 
 
-def _train_recorded(config: core.TrainConfig, database_url: str, *, batched: bool = True) -> float:
+class _FlushClock:
+    """Adds up the wall time the training thread spends writing (``BatchingRecorder.flush``, where every
+    transaction of a recorded run happens): the recording's cost measured directly, without the run-to-run
+    noise of comparing two whole trainings."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self._flush = recording.BatchingRecorder.flush
+
+    def __enter__(self) -> _FlushClock:
+        flush = self._flush
+
+        def timed_flush(batches: recording.BatchingRecorder) -> bool:
+            start = time.perf_counter()
+            try:
+                return flush(batches)
+            finally:
+                self.seconds += time.perf_counter() - start
+
+        recording.BatchingRecorder.flush = timed_flush  # type: ignore[method-assign]
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        recording.BatchingRecorder.flush = self._flush  # type: ignore[method-assign]
+
+
+def _train_recorded(
+    config: core.TrainConfig,
+    database_url: str,
+    *,
+    batched: bool = True,
+    clock: _FlushClock | None = None,
+) -> float:
     """core.train with every event recorded exactly as a worker does (``train_and_record``: events grouped
-    into a transaction every quarter second, heartbeat), or with ``batched=False`` one transaction per event
-    (the recorder before grouping, for comparison)."""
+    into a transaction every half second, heartbeat), or with ``batched=False`` one transaction per event
+    (the recorder before grouping, for comparison). ``clock`` adds up the time spent writing."""
     engine = make_engine(database_url, pool_size=2)
     upgrade_schema(engine)
     with Session(engine) as session, session.begin():
@@ -75,7 +109,8 @@ def _train_recorded(config: core.TrainConfig, database_url: str, *, batched: boo
     heartbeat.start()
     start = time.perf_counter()
     if batched:
-        status = train_and_record(engine=engine, run_id=run_id, config=config)
+        with clock or contextlib.nullcontext():
+            status = train_and_record(engine=engine, run_id=run_id, config=config)
     else:
         recorder = RunRecorder(engine=engine, run_id=run_id)
         for event in core.train(config):
@@ -88,7 +123,7 @@ def _train_recorded(config: core.TrainConfig, database_url: str, *, batched: boo
     return elapsed
 
 
-def bench_training(rounds: int) -> None:
+def bench_training(rounds: int, only_short: bool = False) -> None:
     torch.set_num_threads(1)
     cases = {
         "CartPole-v1, PPO defaults (2048-step rollouts)": core.TrainConfig(
@@ -108,22 +143,35 @@ def bench_training(rounds: int) -> None:
         ),
     }
     print("1. training with metric storage vs core.train alone (alternating rounds, one thread)")
+    if only_short:  # the worst case alone
+        cases = dict(list(cases.items())[1:])
     for label, config in cases.items():
         _train_plain(dataclasses.replace(config, total_steps=config.ppo.batch_size))  # warm up
-        plain, recorded, synchronous = [], [], []
+        plain, recorded, synchronous, writing = [], [], [], []
         with tempfile.TemporaryDirectory() as folder:
             for i in range(rounds):
                 plain.append(_train_plain(config))
-                recorded.append(_train_recorded(config, _store_url(Path(folder), f"r{i}")))
+                clock = _FlushClock()
+                recorded.append(
+                    _train_recorded(config, _store_url(Path(folder), f"r{i}"), clock=clock)
+                )
+                writing.append(clock.seconds / recorded[-1])
                 synchronous.append(
                     _train_recorded(config, _store_url(Path(folder), f"s{i}"), batched=False)
                 )
         ratio = statistics.median(recorded) / statistics.median(plain)
+        # Each round's recorded run against the plain run just before it: robust to the machine's drift.
+        paired = statistics.median(r / p for r, p in zip(recorded, plain, strict=True))
         sync_ratio = statistics.median(synchronous) / statistics.median(plain)
         print(f"   {label}: {config.total_steps} steps")
         print(f"     core.train alone  {_fmt(plain)} s   with storage {_fmt(recorded)} s")
         print(
-            f"     slowdown {100 * (ratio - 1):+.1f}% (target <= +5%)  [median ratio {ratio:.3f}]"
+            f"     slowdown {100 * (ratio - 1):+.1f}% (target <= +5%)  [median ratio {ratio:.3f}; "
+            f"median of the rounds' ratios {paired:.3f}]"
+        )
+        print(
+            f"     time the training thread spent writing: {100 * statistics.median(writing):.1f}% "
+            f"of the recorded run (median; rounds {', '.join(f'{100 * w:.1f}' for w in writing)})"
         )
         print(
             f"     one transaction per event (the recorder before batching): "
@@ -413,6 +461,9 @@ def main() -> None:
     parser.add_argument("--part", choices=["training", "metrics", "latency", "all"], default="all")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument(
+        "--short-only", action="store_true", help="training: only the 128-step case (the worst)"
+    )
+    parser.add_argument(
         "--worker-niceness", type=int, default=10, help="os.nice of the workers in the latency test"
     )
     parser.add_argument(
@@ -424,7 +475,7 @@ def main() -> None:
     global POSTGRES_SERVER
     POSTGRES_SERVER = args.postgres
     if args.part in ("training", "all"):
-        bench_training(args.rounds)
+        bench_training(args.rounds, args.short_only)
     if args.part in ("metrics", "all"):
         bench_metrics_read(args.rounds)
     if args.part in ("latency", "all"):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import datetime as dt
+import json
 import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from operator import itemgetter
@@ -532,9 +533,10 @@ def record_metrics(
     summary: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Store one Metrics event (see :func:`record_metrics_many`); returns the new summary."""
-    return record_metrics_many(
+    new_summary, _ = record_metrics_many(
         session=session, run_id=run_id, events=[event], key_ids=key_ids, summary=summary
     )
+    return new_summary
 
 
 def record_metrics_many(
@@ -544,14 +546,16 @@ def record_metrics_many(
     events: Sequence[core.Metrics],
     key_ids: dict[str, int] | None = None,
     summary: Mapping[str, Any] | None = None,
-) -> dict[str, Any]:
+) -> tuple[dict[str, Any], bool]:
     """Store Metrics events, in order: their points, episodes and stream events, and the run row's progress.
 
     This runs on the training path, so it is lean: Core statements, one insert of the points, one of the
-    episodes and one of the stream events however many events there are (a worker groups the events of a
-    quarter second: on PostgreSQL every statement is a round trip), one update of the run row, and two
-    caches a worker keeps for its run, ``key_ids`` (metric key ids) and ``summary`` (the run's summary so far,
-    which only its recorder writes; read from the row when None). Returns the new summary.
+    episodes and one of the stream events however many events there are (a worker groups the events of half
+    a second: on PostgreSQL every statement is a round trip), one update of the run row that also reads
+    whether training should stop (``RETURNING``, the same answer as :func:`cancel_requested` without its
+    round trip), and two caches a worker keeps for its run, ``key_ids`` (metric key ids) and ``summary`` (the
+    run's summary so far, which only its recorder writes; read from the row when None). Returns the new
+    summary and whether training should stop.
     """
     if summary is None:
         summary = session.scalar(select(Run.summary).where(Run.id == run_id))
@@ -614,10 +618,10 @@ def record_metrics_many(
             }
         )
     if not events:
-        return summary
+        return summary, cancel_requested(session=session, run_id=run_id)
     if nonfinite:
         summary["helper_nonfinite"] = nonfinite
-    updated: CursorResult[Any] = session.execute(  # type: ignore[assignment]
+    updated = session.execute(
         RUNS.update()
         .where(RUNS.c.id == run_id)
         .values(
@@ -626,18 +630,28 @@ def record_metrics_many(
             summary=summary,
             heartbeat_at=now,
         )
-    )
-    if (
-        updated.rowcount != 1
-    ):  # deleted since the summary was cached (the points' foreign key would fail)
+        .returning(RUNS.c.cancel_requested, RUNS.c.status)
+    ).first()
+    if updated is None:  # deleted since the summary was cached (the points' foreign key would fail)
         raise LookupError(f"run {run_id} no longer exists")
+    stop = bool(updated.cancel_requested) or updated.status != "running"
     if point_rows:
         _insert_many(session, METRIC_POINTS, point_rows)
     if episode_rows:
         _insert_many(session, EPISODE_POINTS, episode_rows)
-    # Through SQLAlchemy (it serialises the JSON payloads); one statement for all of them.
-    session.execute(RUN_EVENTS.insert(), event_rows)
-    return summary
+    _insert_run_events(session, event_rows)
+    return summary, stop
+
+
+def _insert_run_events(session: Session, rows: list[dict[str, Any]]) -> None:
+    """One statement for all the rows: ``unnest`` on PostgreSQL (payloads serialised here), SQLAlchemy's
+    multi-row insert elsewhere (it serialises the payloads and the timestamps as SQLite stores them)."""
+    connection = session.connection()
+    if connection.dialect.name == "postgresql":
+        serialised = [{**row, "payload": json.dumps(row["payload"])} for row in rows]
+        _insert_unnest(connection, RUN_EVENTS, serialised)
+    else:
+        session.execute(RUN_EVENTS.insert(), rows)
 
 
 _INSERT_SQL: dict[tuple[str, str], tuple[str, tuple[str, ...] | None]] = {}
@@ -670,7 +684,9 @@ def _insert_many(session: Session, table: Table, rows: list[dict[str, Any]]) -> 
 def _insert_unnest(connection: Any, table: Table, rows: list[dict[str, Any]]) -> None:
     """PostgreSQL: ``INSERT ... SELECT * FROM unnest(array, array, ...)``, one statement with one array per
     column. psycopg's executemany sends one INSERT per row (pipelined, but the server still runs each): at a
-    few hundred rows per flush that is most of the recording's cost."""
+    few hundred rows per flush that is most of the recording's cost. Numeric columns go as array literals
+    (``{1,2,3}``) built with ``str.join``: psycopg's list dumper adapts each element in Python, which cost
+    more than the server's insert."""
     names = list(rows[0])
     key = (table.name, "postgresql-unnest", tuple(names))
     compiled = _INSERT_SQL.get(key)
@@ -685,12 +701,30 @@ def _insert_unnest(connection: Any, table: Table, rows: list[dict[str, Any]]) ->
         compiled = _INSERT_SQL[key] = (sql, tuple(names))
     sql, order = compiled
     assert order is not None
-    columns = [[row[name] for row in rows] for name in order]
+    columns = [_array_literal(table.c[name], [row[name] for row in rows]) for name in order]
     cursor = connection.connection.dbapi_connection.cursor()
     try:
         cursor.execute(sql, columns)
     finally:
         cursor.close()
+
+
+def _array_literal(column: Any, values: list[Any]) -> Any:
+    """A PostgreSQL array literal for a numeric column's values (``repr`` keeps every float's exact value);
+    other columns' values are left to psycopg. NULLs are spelled out as the literal requires."""
+    python_type = _python_type(column)
+    if python_type is float:
+        return "{" + ",".join("NULL" if v is None else repr(float(v)) for v in values) + "}"
+    if python_type is int:
+        return "{" + ",".join("NULL" if v is None else str(int(v)) for v in values) + "}"
+    return values
+
+
+def _python_type(column: Any) -> type | None:
+    try:
+        return cast(type, column.type.python_type)
+    except NotImplementedError:
+        return None
 
 
 def record_checkpoint(*, session: Session, run_id: int, event: core.CheckpointSaved) -> None:

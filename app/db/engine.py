@@ -39,7 +39,7 @@ from sqlalchemy.engine import make_url
 
 SQLITE_BUSY_TIMEOUT_MS = 60_000
 """How long a writer waits for the write lock before giving up; transactions here last milliseconds (the
-same on PostgreSQL, as the transaction's ``lock_timeout``)."""
+same on PostgreSQL, as every connection's ``lock_timeout``)."""
 POSTGRES_CONNECT_TIMEOUT_S = 10
 """How long to wait for a PostgreSQL server to answer a new connection (libpq waits forever by default)."""
 BEGIN_MODE_OPTION = "rewardlab_sqlite_begin"
@@ -65,11 +65,15 @@ def make_engine(database_url: str, *, pool_size: int = 20) -> Engine:
         # at once), a worker's 2 + 2 its recorder and heartbeat; the server's default max_connections is 100.
         # A server connection can be closed under the pool (a restarted server, an idle timeout): pre-ping
         # replaces it at checkout instead of failing the request.
-        connect_args = (
-            {}
-            if "connect_timeout" in url.query
-            else {"connect_timeout": POSTGRES_CONNECT_TIMEOUT_S}
-        )
+        connect_args: dict[str, Any] = {}
+        if "connect_timeout" not in url.query:
+            connect_args["connect_timeout"] = POSTGRES_CONNECT_TIMEOUT_S
+        # lock_timeout for the whole session, sent with the connection's startup packet (no round trip): a
+        # writer gives up after the same wait as on SQLite rather than hanging behind a stuck one.
+        options = url.query.get("options", "")
+        options = options if isinstance(options, str) else " ".join(options)
+        if "lock_timeout" not in options:
+            connect_args["options"] = f"{options} -c lock_timeout={SQLITE_BUSY_TIMEOUT_MS}".strip()
         engine = create_engine(
             url,
             connect_args=connect_args,
@@ -132,12 +136,8 @@ def _install_postgresql_listeners(engine: Engine) -> None:
         if connection.get_execution_options().get(BEGIN_MODE_OPTION) == "DEFERRED":
             connection.exec_driver_sql("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ, READ ONLY")
         else:
-            # lock_timeout first (set_config's true: for this transaction only), so that a writer gives up
-            # after the same wait as on SQLite rather than hanging behind a stuck one.
-            connection.exec_driver_sql(
-                f"SELECT set_config('lock_timeout', '{SQLITE_BUSY_TIMEOUT_MS}ms', true), "
-                f"pg_advisory_xact_lock({POSTGRES_WRITE_LOCK_KEY})"
-            )
+            # The session's lock_timeout (set at connect) bounds this wait.
+            connection.exec_driver_sql(f"SELECT pg_advisory_xact_lock({POSTGRES_WRITE_LOCK_KEY})")
 
 
 def checkpoint_wal(engine: Engine) -> None:

@@ -37,12 +37,14 @@ class RunRecorder:
         try:
             with Session(self.engine) as session, session.begin():
                 metrics: list[core.Metrics] = []
+                # Read in the same transaction as the writes, under the write lock: still true at its end.
+                stop: bool | None = None
                 for event in [*events, None]:
                     if isinstance(event, core.Metrics):
                         metrics.append(event)
                         continue
                     if metrics:  # a run of Metrics events: recorded together, in order
-                        self._summary = crud.record_metrics_many(
+                        self._summary, stop = crud.record_metrics_many(
                             session=session,
                             run_id=self.run_id,
                             events=metrics,
@@ -55,8 +57,9 @@ class RunRecorder:
                     elif isinstance(event, core.RunFinished):
                         crud.record_finished(session=session, run_id=self.run_id, event=event)
                         return False
-                # Read in the same transaction as the write, under the write lock.
-                return crud.cancel_requested(session=session, run_id=self.run_id)
+                if stop is None:
+                    stop = crud.cancel_requested(session=session, run_id=self.run_id)
+                return stop
         except LookupError:  # the run was deleted meanwhile: nothing left to record for
             self._forget()
             return True
@@ -84,16 +87,18 @@ class RunRecorder:
 class BatchingRecorder:
     """Records a run's events in groups: one transaction per ``flush_interval_s`` rather than per event.
 
-    A transaction costs the same few round trips however many events it holds (about seven on PostgreSQL,
-    2.8 ms on loopback), so at rollouts of a few milliseconds a transaction per event slows training by a
-    fifth. Events are kept in order; the first one, checkpoints and the end are written at once (the
+    A transaction costs the same few round trips however many events it holds (six on PostgreSQL, about
+    5 ms with the work around them), so at rollouts of a few milliseconds a transaction per event slows
+    training by a fifth; every half second it costs about 2% (``benchmarks/service_overhead.py``, which times
+    this thread's writing directly). Half a second is also how often the dashboard's curves move, as in
+    TensorBoard's or W&B's live views. Events are kept in order; the first one, checkpoints and the end are written at once (the
     dashboard sees a new run's first point without waiting); the rest wait at most ``flush_interval_s``,
     which is also how late a cancel is noticed and what a crash can lose (a resume repeats from the last
     checkpoint anyway). A writer thread was measured instead and was slower: its GIL hand-offs cost the
     training thread more than the round trips did.
     """
 
-    def __init__(self, recorder: RunRecorder, *, flush_interval_s: float = 0.25) -> None:
+    def __init__(self, recorder: RunRecorder, *, flush_interval_s: float = 0.5) -> None:
         self.recorder = recorder
         self.flush_interval_s = flush_interval_s
         self._pending: list[core.Event] = []

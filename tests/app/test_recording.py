@@ -13,6 +13,8 @@ from app.db.models import MetricPoint, RunEvent
 from app.worker.recording import BatchingRecorder, RunRecorder
 from tests.service_fixtures import submit
 
+pytestmark = pytest.mark.all_stores
+
 
 def metrics(iteration: int) -> core.Metrics:
     return core.Metrics(
@@ -80,3 +82,14 @@ def test_a_cancel_is_seen_at_the_next_write(recorder):
             .where(MetricPoint.run_id == recorder.run_id)
         )
     assert count == 2
+
+
+def test_a_cancel_is_seen_whatever_the_group_ends_with(recorder, tmp_path):
+    # The metrics' own update reads the cancel flag; a group of checkpoints alone asks for it separately.
+    checkpoint = core.CheckpointSaved(env_steps=128, path=tmp_path / "step_128.pt")
+    assert recorder.record_many([metrics(1), checkpoint]) is False
+    with Session(recorder.engine) as session, session.begin():
+        crud.request_cancel(session=session, run_id=recorder.run_id)
+    assert recorder.record_many([metrics(2), checkpoint]) is True
+    assert recorder.record_many([checkpoint]) is True
+    assert recorder.record_many([metrics(3)]) is True

@@ -1,4 +1,4 @@
-"""The SQLite store: pragmas, several writer processes without "database is locked", schema upgrades.
+"""The store: SQLite pragmas and PostgreSQL session settings, several writer processes without "database is locked", schema upgrades.
 
 This module imports no torch: the writer processes it spawns import it to find their target function.
 """
@@ -63,6 +63,19 @@ def test_connections_use_wal_foreign_keys_and_a_busy_timeout(tmp_path):
         assert connection.execute(text("PRAGMA foreign_keys")).scalar() == 1
         assert connection.execute(text("PRAGMA busy_timeout")).scalar() >= 10_000
     engine.dispose()
+
+
+def test_postgresql_connections_carry_the_lock_timeout_and_keep_the_urls_options(postgres_server):
+    # Set at connect, not per transaction: the write lock's wait is bounded without a round trip per BEGIN.
+    url = postgres_server.create_database()
+    for engine, statement_timeout in (
+        (make_engine(url, pool_size=1), "0"),
+        (make_engine(url + "?options=-c%20statement_timeout%3D5000", pool_size=1), "5s"),
+    ):
+        with engine.connect() as connection:
+            assert connection.execute(text("SHOW lock_timeout")).scalar() == "1min"
+            assert connection.execute(text("SHOW statement_timeout")).scalar() == statement_timeout
+        engine.dispose()
 
 
 def test_several_writer_processes_lose_no_transaction(tmp_path):
