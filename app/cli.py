@@ -14,6 +14,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from app.cli_export import add_export_parser
 from app.cli_sweep import add_sweep_parser
 from app.config import Settings
 from app.worker.foreground import ForegroundRun
@@ -55,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_serve_parser(commands)
     _add_reproduce_parser(commands)
     add_sweep_parser(commands)
+    add_export_parser(commands)
     return parser
 
 

@@ -32,8 +32,29 @@ from app.worker.runner import LocalProcessRunner, Runner
 
 logger = logging.getLogger(__name__)
 
-FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend_static"
-"""The dashboard: static files, no build step; served at / after the API routes."""
+FRONTEND_DIRS = (
+    Path(__file__).resolve().parent / "frontend_static",
+    Path(__file__).resolve().parents[1] / "frontend_static",
+)
+"""Where the dashboard (static files, no build step; served at / after the API routes) may be, in order: in
+the installed package, where a wheel puts the top-level frontend_static/ folder (pyproject.toml maps it to
+``app.frontend_static``), then that folder itself, next to app/ in a source checkout or an editable install."""
+
+
+def find_frontend_dir() -> Path:
+    """The first of :data:`FRONTEND_DIRS` that holds ``index.html``.
+
+    Raises:
+        RuntimeError: none does (an install without the dashboard would answer 404 at /).
+    """
+    for folder in FRONTEND_DIRS:
+        if (folder / "index.html").is_file():
+            return folder
+    looked_at = ", ".join(str(folder) for folder in FRONTEND_DIRS)
+    raise RuntimeError(
+        f"the dashboard is missing: no index.html in {looked_at} (a wheel of rewardlab carries it "
+        "as app/frontend_static/, a checkout as frontend_static/): reinstall rewardlab"
+    )
 
 
 async def apply_event_retention(engine: Engine, settings: Settings) -> None:
@@ -149,6 +170,5 @@ def create_app(settings: Settings | None = None, *, runner: Runner | None = None
         app.mount(
             "/viser-client", StaticFiles(directory=client_dir, html=True), name="viser-client"
         )
-    if FRONTEND_DIR.is_dir():
-        app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True), name="frontend")
+    app.mount("/", StaticFiles(directory=find_frontend_dir(), html=True), name="frontend")
     return app

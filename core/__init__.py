@@ -39,6 +39,14 @@ from core.rewards.presets import HELPER_PRESETS, HelperPreset
 from core.rewards.validation import sample_helper_inputs, validate_helper_reward
 from core.rl.checkpoint import Policy, checkpoint_resumable, load_policy
 from core.rollouts import PolicyRollout, rollout_policy
+from core.shaped_reward import (
+    HelperRewardWrapper,
+    LearnedReward,
+    ShapedRewardVectorWrapper,
+    ShapedRewardWrapper,
+    export_bundle,
+    load_shaped_reward,
+)
 from core.shaping.verdict import FLIP_AT_MOST as VERDICT_FLIP_AT_MOST
 from core.shaping.verdict import KEEP_AT_LEAST as VERDICT_KEEP_AT_LEAST
 from core.shaping.verdict import WINDOW_FRACTION as VERDICT_WINDOW_FRACTION
@@ -65,9 +73,11 @@ __all__ = [
     "HelperPreset",
     "HelperReward",
     "HelperRewardError",
+    "HelperRewardWrapper",
     "HelperSpec",
     "HelperVerdict",
     "Hyperparameter",
+    "LearnedReward",
     "MethodSpec",
     "Metrics",
     "PPOConfig",
@@ -77,17 +87,21 @@ __all__ = [
     "RunFinished",
     "RunProgress",
     "SeedAgreement",
+    "ShapedRewardVectorWrapper",
+    "ShapedRewardWrapper",
     "TrainConfig",
     "checkpoint_resumable",
     "compile_helper_reward",
     "describe_env",
     "describe_hyperparameters",
+    "export_bundle",
     "get_method",
     "helper_metric_key",
     "helper_verdict",
     "is_metric_key",
     "list_env_ids",
     "load_policy",
+    "load_shaped_reward",
     "make_env",
     "make_train_config",
     "reproduction_configs",

@@ -13,15 +13,9 @@ from typing import Any
 import gymnasium as gym
 import mujoco
 import numpy as np
-import torch
 
-from core.config import HelperSpec, TrainConfig
-from core.envs.registry import describe_env, make_env
-from core.methods import RETIRED_HYPERPARAMETERS, get_method, make_train_config
-from core.rewards.expression import compile_helper_reward
-from core.rl.checkpoint import load_policy
-from core.rl.rollout import Rollout
-from core.rl.trainer import shaping_batch, transform_context
+from core.envs.registry import make_env
+from core.shaped_reward import LearnedReward, config_from_checkpoint
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -81,34 +75,12 @@ class PolicyRollout:
         return float(self.true_reward.sum())
 
 
-def config_from_checkpoint(payload: dict[str, Any]) -> TrainConfig:
-    """Rebuild the TrainConfig stored in a checkpoint (lists back to tuples)."""
-    data = payload["config"]
-    hyperparameters = {k: tuple(v) if isinstance(v, list) else v for k, v in data["ppo"].items()}
-    method_config = data.get("method_config") or {}
-    hyperparameters |= {
-        k: tuple(v) if isinstance(v, list) else v
-        for k, v in method_config.items()
-        if k not in RETIRED_HYPERPARAMETERS
-    }
-    return make_train_config(
-        env_id=data["env_id"],
-        method=data["method"],
-        total_steps=data["total_steps"],
-        seed=data["seed"],
-        delay=data["delay"],
-        helpers=tuple(HelperSpec(**h) for h in data["helpers"]),
-        hyperparameters=hyperparameters,
-    )
-
-
 def rollout_policy(
     checkpoint: str | Path, *, seed: int = 0, max_steps: int = 1000, deterministic: bool = True
 ) -> PolicyRollout:
     """Roll out a checkpoint for one episode (at most ``max_steps``), deterministically for a given seed."""
-    policy = load_policy(checkpoint)
-    config = config_from_checkpoint(policy.payload)
-    description = describe_env(config.env_id)
+    learned = LearnedReward(checkpoint)
+    policy, config = learned.policy, learned.config
     env = make_env(config.env_id, delay=config.delay)
     rng = np.random.default_rng(seed)
     try:
@@ -153,40 +125,17 @@ def rollout_policy(
         env.close()
 
     steps = len(rewards)
-    rollout = Rollout(
-        obs_raw=np.asarray(obs_list, dtype=np.float64)[:, None],
-        next_obs_raw=np.asarray(next_obs_list, dtype=np.float64)[:, None],
-        obs=policy.normalizer.normalize(np.asarray(obs_list, dtype=np.float64))[:, None],
-        next_obs=policy.normalizer.normalize(np.asarray(next_obs_list, dtype=np.float64))[:, None],
-        actions=np.asarray(actions)[:, None],
+    rollout = learned.transitions(
+        obs=np.asarray(obs_list, dtype=np.float64)[:, None],
         env_actions=np.asarray(env_actions)[:, None],
+        policy_actions=np.asarray(actions)[:, None],
+        next_obs=np.asarray(next_obs_list, dtype=np.float64)[:, None],
         rewards=np.asarray(rewards)[:, None],
-        true_rewards=np.asarray(true_rewards)[:, None],
         terminated=np.asarray(terminated_list)[:, None],
-        episode_ended=np.asarray(ended_list)[:, None],
+        ended=np.asarray(ended_list)[:, None],
         episode_step=np.arange(steps)[:, None],
     )
-    device = torch.device("cpu")
-    method = get_method(config.method)
-    transform = method.make_transform(
-        transform_context(config, description, device), config.method_config
-    )
-    transform.load_state_dict(policy.payload["transform"])
-    helpers = [compile_helper_reward(h.expression, description) for h in config.helpers]
-    batch, _ = shaping_batch(
-        rollout,
-        policy.agent,
-        helpers,
-        tuple(h.name for h in config.helpers),
-        np.random.default_rng([seed, 1]),
-        description,
-        device,
-    )
-    with torch.no_grad():
-        shaped = transform.training_rewards(batch)[:, 0].double().numpy()
-        terms = transform.reward_terms(batch)
-    weights = terms.get("helper_weight")
-    bonus = terms.get("bonus")
+    terms = learned.terms(rollout, np.random.default_rng([seed, 1]))
     return PolicyRollout(
         env_id=config.env_id,
         method=config.method,
@@ -199,13 +148,11 @@ def rollout_policy(
         body_positions=np.asarray(positions) if is_mujoco else np.zeros((steps + 1, 0, 3)),
         body_quaternions_wxyz=np.asarray(quaternions) if is_mujoco else np.zeros((steps + 1, 0, 4)),
         primary_reward=rollout.rewards[:, 0],
-        true_reward=rollout.true_rewards[:, 0],
-        helper_rewards=batch.helper_rewards[:, 0].double().numpy(),
-        helper_weights=weights[:, 0].double().numpy()
-        if weights is not None and weights.shape[-1]
-        else None,
-        bonus=bonus[:, 0].double().numpy() if bonus is not None else None,
-        shaped_reward=shaped,
+        true_reward=np.asarray(true_rewards, dtype=np.float64),
+        helper_rewards=terms.helper_rewards[:, 0],
+        helper_weights=terms.helper_weights[:, 0] if terms.helper_weights is not None else None,
+        bonus=terms.bonus[:, 0] if terms.bonus is not None else None,
+        shaped_reward=terms.shaped[:, 0],
     )
 
 

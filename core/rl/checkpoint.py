@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from core.config import TrainConfig
+from core.envs.registry import describe_env
 from core.rl.networks import ActorCritic
 from core.rl.normalization import ObservationNormalizer
 
@@ -163,11 +164,43 @@ class Policy:
             deterministic=deterministic,
         )
 
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: Any = None,
+        *,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, None]:
+        """Stable-Baselines3's ``predict``: ``(action, None)`` for one observation ``[D]`` or a batch
+        ``[B, D]`` (``state`` and ``episode_start`` are accepted for its signature; the policy has no memory).
+        Actions are what the env takes: an index for a discrete space, the action clipped to a box's bounds."""
+        del state, episode_start
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        actions = self.act(obs[None] if single else obs, deterministic=deterministic)
+        if self.agent.discrete:
+            actions = actions.astype(np.int64)
+        else:
+            low, high = self.action_bounds
+            actions = np.clip(actions, low, high)
+        return (actions[0] if single else actions), None
+
+    @property
+    def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The box's bounds the run's env has (continuous actions)."""
+        description = describe_env(self.env_id)
+        return (
+            np.asarray(description.action_low, dtype=np.float64),
+            np.asarray(description.action_high, dtype=np.float64),
+        )
+
 
 def load_policy(path: str | Path) -> Policy:
-    """Load a checkpoint written by :func:`save_checkpoint`."""
-    payload = torch.load(Path(path), map_location="cpu", weights_only=False)
-    if payload.get("format") != CHECKPOINT_FORMAT:
+    """Load a checkpoint written by :func:`save_checkpoint` (tensors and plain values only: nothing in the
+    file is unpickled as code, so a checkpoint from elsewhere is safe to load)."""
+    payload = torch.load(Path(path), map_location="cpu", weights_only=True)
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not a RewardLab checkpoint (format {payload.get('format')!r})")
     spec = payload["agent"]
     agent = ActorCritic(
