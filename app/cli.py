@@ -14,7 +14,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from app.cli_export import add_export_parser
+from app.cli_export import add_evaluate_parser, add_export_parser
 from app.cli_sweep import add_sweep_parser
 from app.config import Settings
 from app.worker.foreground import ForegroundRun
@@ -57,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_reproduce_parser(commands)
     add_sweep_parser(commands)
     add_export_parser(commands)
+    add_evaluate_parser(commands)
     return parser
 
 

@@ -1,4 +1,4 @@
-"""``rewardlab export``: a run's learned reward as a bundle that works outside RewardLab."""
+"""``rewardlab export`` and ``rewardlab evaluate``: a recorded run's reward and policy, outside RewardLab."""
 
 from __future__ import annotations
 
@@ -8,10 +8,15 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
+from app.checkpoints import available_checkpoints, choose_checkpoint, returns_at_checkpoints
 from app.config import Settings
 from app.db import crud
 from app.db.engine import make_engine, read_only
-from core import export_bundle
+from core import evaluate_policy, export_bundle
+
+_CHECKPOINT_HELP = (
+    "'latest' (default), 'best' (the highest return logged when it was saved) or its env steps"
+)
 
 
 def add_export_parser(commands: Any) -> None:
@@ -22,48 +27,84 @@ def add_export_parser(commands: Any) -> None:
         "full config with the helper expressions, versions and a README) to --out. "
         "core.load_shaped_reward(OUT) wraps any Gymnasium env of the run's task with it.",
     )
-    parser.add_argument("run_id", type=int, help="the run's id (as in the dashboard and the API)")
+    _add_run_arguments(parser)
     parser.add_argument("--out", type=Path, required=True, help="folder to write the bundle into")
-    parser.add_argument(
-        "--checkpoint",
-        default="latest",
-        help="'latest' (default) or the env steps of one of the run's checkpoints",
-    )
-    parser.add_argument(
-        "--db", default=None, help="run store (default: REWARDLAB_DB or experiments.db)"
-    )
     parser.set_defaults(handler=_run_export)
 
 
-def _run_export(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+def add_evaluate_parser(commands: Any) -> None:
+    parser = commands.add_parser(
+        "evaluate",
+        help="run a recorded run's policy for whole episodes and print its primary return",
+        description="Roll out RUN_ID's policy (deterministic: the Gaussian mean or the most likely action) for "
+        "--episodes episodes of its task, without the delay a delayed run trained with, and print the mean "
+        "primary return +- its standard error.",
+    )
+    _add_run_arguments(parser)
+    parser.add_argument("--episodes", type=int, default=10, help="episodes to run (default 10)")
+    parser.add_argument("--seed", type=int, default=0, help="first episode's seed (then +1 each)")
+    parser.add_argument(
+        "--stochastic", action="store_true", help="sample actions instead of the deterministic ones"
+    )
+    parser.set_defaults(handler=_run_evaluate)
+
+
+def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run_id", type=int, help="the run's id (as in the dashboard and the API)")
+    parser.add_argument("--checkpoint", default="latest", help=_CHECKPOINT_HELP)
+    parser.add_argument(
+        "--db", default=None, help="run store (default: REWARDLAB_DB or experiments.db)"
+    )
+
+
+def _checkpoint(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tuple[str, int, str]:
+    """``(description, env_steps, path)`` of the checkpoint ``--checkpoint`` names; exits with the reason."""
+    wanted = args.checkpoint
+    if wanted not in ("latest", "best") and not wanted.isdigit():
+        parser.error(f"--checkpoint must be latest, best or env steps, not {wanted!r}")
     given = {"db": args.db, "database_url": ""} if args.db is not None else {}
-    engine = make_engine(Settings(**given).database_url, pool_size=1)
+    settings = Settings(**given)
+    engine = make_engine(settings.database_url, pool_size=1)
     try:
         with Session(read_only(engine)) as session:
             run = crud.read_run(session=session, run_id=args.run_id)
-            checkpoints = crud.read_checkpoints(session=session, run_id=args.run_id)
+            if run is None:
+                parser.error(f"no run {args.run_id} in the store {settings.database_url}")
+            checkpoints = available_checkpoints(session, run, Path(settings.artifact_root))
+            steps = sorted(checkpoints)
+            returns = returns_at_checkpoints(session, run, steps)
+            described = f"run {run.id} ({run.method} on {run.env})"
     finally:
         engine.dispose()
-    if run is None:
-        parser.error(f"no run {args.run_id} in the store")
-    available = [(steps, path) for steps, path in checkpoints if Path(path).is_file()]
-    if not available:
+    if not steps:
+        parser.error(f"run {args.run_id} has no checkpoint on disk")
+    chosen = choose_checkpoint(steps, returns, wanted)
+    if chosen is None:
         parser.error(
-            f"run {args.run_id} has no checkpoint on disk (its runs folder may be elsewhere)"
+            f"run {args.run_id} has no checkpoint at {wanted} env steps; "
+            f"it has: {', '.join(str(s) for s in steps)}"
         )
-    if args.checkpoint == "latest":
-        steps, path = available[-1]
-    else:
-        wanted = {str(s): (s, p) for s, p in available}
-        if args.checkpoint not in wanted:
-            parser.error(
-                f"run {args.run_id} has no checkpoint at {args.checkpoint} env steps; "
-                f"it has: {', '.join(str(s) for s, _ in available)}"
-            )
-        steps, path = wanted[args.checkpoint]
+    return described, chosen, checkpoints[chosen]
+
+
+def _run_export(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    described, steps, path = _checkpoint(args, parser)
     out = export_bundle(path, args.out)
-    print(
-        f"run {args.run_id} ({run.method} on {run.env}), checkpoint at {steps:,} env steps -> {out}"
-    )
+    print(f"{described}, checkpoint at {steps:,} env steps -> {out}")
     print(f'load it: core.load_shaped_reward("{out}")')
+    return 0
+
+
+def _run_evaluate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    if args.episodes < 1:
+        parser.error("--episodes must be >= 1")
+    described, steps, path = _checkpoint(args, parser)
+    result = evaluate_policy(
+        path, episodes=args.episodes, seed=args.seed, deterministic=not args.stochastic
+    )
+    print(
+        f"{described}, checkpoint at {steps:,} env steps: primary return "
+        f"{result.mean:.1f} +- {result.standard_error:.1f} (s.e., {len(result.returns)} episodes, "
+        f"{'stochastic' if args.stochastic else 'deterministic'})"
+    )
     return 0

@@ -458,6 +458,30 @@ class RolloutsPublic(BaseModel):
     count: int
 
 
+# --- checkpoints ------------------------------------------------------------------------------------------
+
+
+class CheckpointPublic(BaseModel):
+    """One saved checkpoint of a run: policy, observation statistics and the learned reward."""
+
+    env_steps: int
+    size_bytes: int
+    episode_return: float | None
+    """The last ``rollout/episode_return`` logged at or before the checkpoint (what ``best`` compares)."""
+    download_url: str
+    """``GET`` it for the file (``torch.load(path, weights_only=True)``, or ``core.load_policy`` and
+    ``core.load_shaped_reward``)."""
+
+
+class CheckpointsPublic(BaseModel):
+    data: list[CheckpointPublic]
+    count: int
+    latest: int | None
+    """The env steps of the newest checkpoint (``.../checkpoints/latest``)."""
+    best: int | None
+    """The env steps of the checkpoint ``.../checkpoints/best`` downloads."""
+
+
 # --- sweeps -----------------------------------------------------------------------------------------------
 
 SWEEP_NAME_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]{0,47}$")

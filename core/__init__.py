@@ -38,7 +38,7 @@ from core.rewards.expression import (
 from core.rewards.presets import HELPER_PRESETS, HelperPreset
 from core.rewards.validation import sample_helper_inputs, validate_helper_reward
 from core.rl.checkpoint import Policy, checkpoint_resumable, load_policy
-from core.rollouts import PolicyRollout, rollout_policy
+from core.rollouts import Evaluation, PolicyRollout, evaluate_policy, rollout_policy
 from core.shaped_reward import (
     HelperRewardWrapper,
     LearnedReward,
@@ -66,6 +66,7 @@ __all__ = [
     "CheckpointSaved",
     "EnvDescription",
     "Episode",
+    "Evaluation",
     "Event",
     "Experiment",
     "HelperInputs",
@@ -94,6 +95,7 @@ __all__ = [
     "compile_helper_reward",
     "describe_env",
     "describe_hyperparameters",
+    "evaluate_policy",
     "export_bundle",
     "get_method",
     "helper_metric_key",

@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from core.envs.registry import make_env
+from core.rl.checkpoint import load_policy
 from core.shaped_reward import LearnedReward, config_from_checkpoint
 
 
@@ -170,4 +171,57 @@ def _env_action(space: gym.Space[Any], action: np.ndarray) -> Any:
     return np.clip(action, space.low, space.high).astype(np.float32)
 
 
-__all__ = ["PolicyRollout", "config_from_checkpoint", "rollout_policy"]
+@dataclass(frozen=True)
+class Evaluation:
+    """Primary (true, undelayed) returns of a policy over whole episodes."""
+
+    returns: tuple[float, ...]
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.returns))
+
+    @property
+    def standard_error(self) -> float:
+        """s.e. of the mean (sample std / sqrt(n)); 0 for one episode."""
+        n = len(self.returns)
+        return float(np.std(self.returns, ddof=1) / np.sqrt(n)) if n > 1 else 0.0
+
+
+def evaluate_policy(
+    checkpoint: str | Path, *, episodes: int = 10, seed: int = 0, deterministic: bool = True
+) -> Evaluation:
+    """Run a checkpoint's policy for ``episodes`` whole episodes (seeds ``seed``, ``seed + 1``, ...) on its
+    task without the delay a delayed run trained with: the primary return is the one the task defines."""
+    if episodes < 1:
+        raise ValueError("episodes must be >= 1")
+    policy = load_policy(checkpoint)
+    env = make_env(policy.env_id)
+    rng = np.random.default_rng(seed)
+    returns = []
+    try:
+        for episode in range(episodes):
+            obs, _ = env.reset(seed=seed + episode)
+            total, done = 0.0, False
+            while not done:
+                if deterministic:
+                    action, _ = policy.predict(obs, deterministic=True)
+                else:
+                    sampled = policy.act(obs[None], deterministic=False, rng=rng)[0]
+                    action = _env_action(env.action_space, sampled)
+                obs, reward, terminated, truncated, _ = env.step(action)
+                total += float(reward)
+                done = terminated or truncated
+            returns.append(total)
+    finally:
+        env.close()
+    return Evaluation(returns=tuple(returns))
+
+
+__all__ = [
+    "Evaluation",
+    "PolicyRollout",
+    "config_from_checkpoint",
+    "evaluate_policy",
+    "rollout_policy",
+]

@@ -5,6 +5,7 @@ from fastapi import APIRouter, Depends
 from app.api.deps import require_token
 from app.api.errors import COMMON_RESPONSES, UNAUTHORIZED_RESPONSE
 from app.api.routes import (
+    checkpoints,
     envs,
     events,
     health,
@@ -26,6 +27,7 @@ for _router in (
     runs.router,
     sweeps.router,
     rollouts.router,
+    checkpoints.router,
     events.router,
 ):
     api_router.include_router(

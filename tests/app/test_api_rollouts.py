@@ -167,3 +167,40 @@ def test_unfinished_rollouts_are_failed_at_start_up(make_settings, make_client, 
     again = make_client(settings, fake_runner)
     rollout = again.get(f"/api/runs/{run['id']}/rollouts").json()["data"][0]
     assert rollout["status"] == "failed" and "service stopped" in rollout["error"]
+
+
+def test_the_runs_checkpoints_are_listed_and_download_as_loadable_files(hopper_flow):
+    client, run_id, _, _, tmp = hopper_flow
+    listing = client.get(f"/api/runs/{run_id}/checkpoints")
+    assert listing.status_code == 200, listing.text
+    body = listing.json()
+    steps = [c["env_steps"] for c in body["data"]]
+    assert steps == sorted(steps) and steps[-1] == 128 and body["count"] == len(steps)
+    assert body["latest"] == 128 and body["best"] in steps
+    entry = body["data"][-1]
+    assert entry["size_bytes"] > 1000
+    assert entry["download_url"] == f"/api/runs/{run_id}/checkpoints/128"
+    files = [client.get(f"/api/runs/{run_id}/checkpoints/{ref}") for ref in ("latest", "128")]
+    assert all(f.status_code == 200 for f in files)
+    assert files[0].content == files[1].content
+    best = client.get(f"/api/runs/{run_id}/checkpoints/best")
+    assert best.headers["content-disposition"].endswith(f'"run-{run_id}-step-{body["best"]}.pt"')
+    assert files[0].headers["content-disposition"].endswith(f'"run-{run_id}-step-128.pt"')
+    assert int(entry["size_bytes"]) == len(files[0].content)
+    downloaded = tmp / "downloaded.pt"
+    downloaded.write_bytes(files[0].content)
+    import core  # loading needs torch: imported here, as the module's other tests do not
+
+    policy = core.load_policy(downloaded)  # weights_only: tensors and plain values only
+    assert policy.env_id == "Hopper-v5" and policy.env_steps == 128
+    action, _ = policy.predict(core.make_env("Hopper-v5").reset(seed=0)[0])
+    assert action.shape == (3,)
+
+
+def test_a_checkpoint_that_does_not_exist_is_named(hopper_flow):
+    client, run_id, _, _, _ = hopper_flow
+    missing = client.get(f"/api/runs/{run_id}/checkpoints/1")
+    assert missing.status_code == 422 and "has no checkpoint at step 1; it has " in missing.text
+    assert client.get(f"/api/runs/{run_id}/checkpoints/newest").status_code == 422
+    assert client.get("/api/runs/99999/checkpoints").status_code == 404
+    assert client.get("/api/runs/99999/checkpoints/latest").status_code == 404

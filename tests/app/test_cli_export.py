@@ -73,3 +73,16 @@ def test_export_names_what_is_missing(recorded_run, capsys):
     with pytest.raises(SystemExit):
         main(["export", "1", "--checkpoint", "5", "--out", str(folder / "x"), "--db", str(db)])
     assert "no checkpoint at 5 env steps; it has: " in capsys.readouterr().err
+
+
+def test_evaluate_prints_the_policys_primary_return(recorded_run, capsys):
+    folder, db = recorded_run
+    argv = ["evaluate", "1", "--episodes", "3", "--checkpoint", "best", "--db", str(db)]
+    assert main(argv) == 0
+    line = capsys.readouterr().out
+    checkpoint = sorted((folder / "run" / "checkpoints").glob("step_*.pt"))[-1]
+    expected = core.evaluate_policy(checkpoint, episodes=3)
+    assert f"primary return {expected.mean:.1f} +- {expected.standard_error:.1f}" in line
+    assert "3 episodes, deterministic" in line
+    # CartPole's return is the episode's length: every episode lasted at least a few steps.
+    assert all(r >= 8 for r in expected.returns) and len(expected.returns) == 3

@@ -8,7 +8,6 @@ client, served at ``/viser-client/``, replays without the live viewer (``replay_
 
 from __future__ import annotations
 
-import bisect
 import logging
 import urllib.parse
 from pathlib import Path
@@ -20,6 +19,12 @@ from sqlalchemy.orm import Session
 
 from app.api.deps import ReadSessionDep, RolloutId, RunId, SessionDep, SettingsDep, run_or_404
 from app.api.openapi import created_response
+from app.checkpoints import (
+    available_checkpoints,
+    choose_checkpoint,
+    returns_at_checkpoints,
+    run_folder,
+)
 from app.db import crud
 from app.db.models import Rollout, Run
 from app.schemas import RolloutCreate, RolloutPublic, RolloutsPublic, ValidationErrorBody
@@ -31,8 +36,6 @@ logger = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/runs/{run_id}/rollouts", tags=["rollouts"])
 
-BEST_METRIC = "rollout/episode_return"
-"""``best`` picks the checkpoint whose latest value of this metric at or before its step is highest."""
 VISER_CLIENT_PATH = "/viser-client/"
 ROLLOUT_NOT_FOUND = "Rollout not found"
 _NOT_FOUND: dict[int | str, dict[str, Any]] = {
@@ -82,24 +85,6 @@ def _rollout_or_404(session: Session, run_id: int, rollout_id: int) -> Rollout:
     return rollout
 
 
-def run_folder(run: Run, runs_dir: Path) -> Path:
-    return Path(run.run_dir) if run.run_dir else Path(runs_dir) / str(run.id)
-
-
-def available_checkpoints(session: Session, run: Run, runs_dir: Path) -> dict[int, str]:
-    """``env_steps -> path`` of the run's checkpoints whose file exists: the recorded ones, and any
-    ``checkpoints/step_XXXXXXXXX.pt`` in the run's folder (a run recorded without its events, say)."""
-    found = dict(crud.read_checkpoints(session=session, run_id=run.id))
-    folder = run_folder(run, runs_dir) / "checkpoints"
-    if folder.is_dir():
-        for path in folder.glob("step_*.pt"):
-            try:
-                found.setdefault(int(path.stem.removeprefix("step_")), str(path))
-            except ValueError:
-                continue
-    return {steps: path for steps, path in sorted(found.items()) if Path(path).is_file()}
-
-
 def resolve_checkpoint(
     session: Session, run: Run, runs_dir: Path, wanted: str | int
 ) -> tuple[int, str]:
@@ -120,25 +105,16 @@ def resolve_checkpoint(
             "(or every checkpoint_every_steps).",
         )
     steps = sorted(checkpoints)
-    if wanted == "latest":
-        chosen = steps[-1]
-    elif wanted == "best":
-        points = crud.read_metric_points(session=session, run_id=run.id, key=BEST_METRIC)
-        point_steps = [s for s, _ in points]
-        scored = []
-        for step in steps:
-            i = bisect.bisect_right(point_steps, step) - 1
-            if i >= 0:
-                scored.append((points[i][1], step))
-        chosen = max(scored)[1] if scored else steps[-1]
-    else:
-        if wanted not in checkpoints:
-            raise HTTPException(
-                status_code=status.HTTP_422_UNPROCESSABLE_CONTENT,
-                detail=f"Run {run.id} has no checkpoint at step {wanted}; it has "
-                + ", ".join(str(s) for s in steps),
-            )
-        chosen = int(wanted)
+    returns = (
+        returns_at_checkpoints(session, run, steps) if wanted == "best" else [None] * len(steps)
+    )
+    chosen = choose_checkpoint(steps, returns, wanted)
+    if chosen is None:
+        raise HTTPException(
+            status_code=status.HTTP_422_UNPROCESSABLE_CONTENT,
+            detail=f"Run {run.id} has no checkpoint at step {wanted}; it has "
+            + ", ".join(str(s) for s in steps),
+        )
     return chosen, checkpoints[chosen]
 
 
