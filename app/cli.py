@@ -5,11 +5,14 @@ grid of runs to the service (:mod:`app.cli_sweep`)."""
 from __future__ import annotations
 
 import argparse
+import csv
 import logging
 import sys
+import time
 import types
 import typing
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
@@ -28,6 +31,7 @@ from core import (
     PPOConfig,
     RunFinished,
     RunProgress,
+    TensorBoardWriter,
     TrainConfig,
     describe_hyperparameters,
     helper_verdict,
@@ -119,7 +123,17 @@ def _add_train_parser(commands: Any) -> None:
         "(default: REWARDLAB_DB or experiments.db)",
     )
     train_parser.add_argument(
-        "--no-record", action="store_true", help="do not record the run in the store"
+        "--no-record",
+        action="store_true",
+        help="do not record the run in the store (the metrics then go to --tensorboard, or to a CSV: "
+        "OUT/metrics.csv, or rewardlab-metrics-<time>.csv here without --out)",
+    )
+    train_parser.add_argument(
+        "--tensorboard",
+        default=None,
+        metavar="DIR",
+        help="also write the metrics live as TensorBoard event files into DIR (SB3's key names where "
+        "they exist; needs the tensorboard package)",
     )
     train_parser.set_defaults(handler=_run_train)
 
@@ -194,6 +208,7 @@ def _run_train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
     except ValueError as error:
         parser.error(str(error))
     store = None if args.no_record else _open_store(args, config)
+    sinks = _metric_sinks(args, keep_somewhere=store is None)
     latest_return = float("nan")
     summary: dict[str, float] = {}
     env_steps = 0
@@ -220,6 +235,8 @@ def _run_train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
                 elif isinstance(event, RunFinished):
                     summary = dict(event.summary)
                     env_steps = event.env_steps
+                for sink in sinks:
+                    sink.write(event)
                 if store is not None and store.record(event):
                     events.close()
                     store.end(
@@ -243,6 +260,8 @@ def _run_train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
         finally:
             if store is not None:
                 store.close()
+            for sink in sinks:
+                sink.close()
     final = summary.get("rollout/episode_return", float("nan"))
     recorded = f" (run {store.run_id} in {store.database})" if store is not None else ""
     print(
@@ -292,6 +311,50 @@ def _settings(**overrides: Any) -> Settings:
     if "db" in given:
         given["database_url"] = ""  # an explicit --db beats REWARDLAB_DATABASE_URL
     return Settings(**given)
+
+
+class _CsvMetrics:
+    """Metrics as a long CSV (``env_steps,key,value``; every episode as ``episode/return`` and
+    ``episode/length``): where ``--no-record`` keeps them when no TensorBoard folder is given."""
+
+    def __init__(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self._file = path.open("w", newline="")
+        self._csv = csv.writer(self._file)
+        self._csv.writerow(["env_steps", "key", "value"])
+
+    def write(self, event: Any) -> None:
+        if isinstance(event, Metrics):
+            self._csv.writerows(
+                (event.env_steps, k, repr(float(v))) for k, v in event.values.items()
+            )
+            for episode in event.episodes:
+                self._csv.writerow(
+                    [episode.env_steps, "episode/return", repr(episode.episode_return)]
+                )
+                self._csv.writerow([episode.env_steps, "episode/length", episode.length])
+            self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def _metric_sinks(args: argparse.Namespace, *, keep_somewhere: bool) -> list[Any]:
+    """Where a CLI run's metrics go besides the store: TensorBoard when asked, a CSV when nothing else
+    would keep them."""
+    sinks: list[Any] = []
+    if args.tensorboard:
+        sinks.append(TensorBoardWriter(args.tensorboard))
+        print(f"TensorBoard: tensorboard --logdir {args.tensorboard}", file=sys.stderr)
+    elif keep_somewhere:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        path = (
+            Path(args.out) / "metrics.csv" if args.out else Path(f"rewardlab-metrics-{stamp}.csv")
+        )
+        sinks.append(_CsvMetrics(path))
+        print(f"not recorded in a store: metrics go to {path}", file=sys.stderr)
+    return sinks
 
 
 def _open_store(

@@ -1,4 +1,4 @@
-"""``rewardlab export`` and ``rewardlab evaluate``: a recorded run's reward and policy, outside RewardLab."""
+"""``rewardlab export`` and ``rewardlab evaluate``: a recorded run's reward, policy and metrics, outside RewardLab."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from app.checkpoints import available_checkpoints, choose_checkpoint, returns_at
 from app.config import Settings
 from app.db import crud
 from app.db.engine import make_engine, read_only
-from core import evaluate_policy, export_bundle
+from core import TensorBoardWriter, evaluate_policy, export_bundle
 
 _CHECKPOINT_HELP = (
     "'latest' (default), 'best' (the highest return logged when it was saved) or its env steps"
@@ -28,7 +28,14 @@ def add_export_parser(commands: Any) -> None:
         "core.load_shaped_reward(OUT) wraps any Gymnasium env of the run's task with it.",
     )
     _add_run_arguments(parser)
-    parser.add_argument("--out", type=Path, required=True, help="folder to write the bundle into")
+    parser.add_argument("--out", type=Path, default=None, help="folder to write the bundle into")
+    parser.add_argument(
+        "--tensorboard",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write the run's metrics as TensorBoard event files into DIR (SB3's key names where they exist)",
+    )
     parser.set_defaults(handler=_run_export)
 
 
@@ -62,8 +69,7 @@ def _checkpoint(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tu
     wanted = args.checkpoint
     if wanted not in ("latest", "best") and not wanted.isdigit():
         parser.error(f"--checkpoint must be latest, best or env steps, not {wanted!r}")
-    given = {"db": args.db, "database_url": ""} if args.db is not None else {}
-    settings = Settings(**given)
+    settings = _settings(args)
     engine = make_engine(settings.database_url, pool_size=1)
     try:
         with Session(read_only(engine)) as session:
@@ -88,11 +94,47 @@ def _checkpoint(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tu
 
 
 def _run_export(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    described, steps, path = _checkpoint(args, parser)
-    out = export_bundle(path, args.out)
-    print(f"{described}, checkpoint at {steps:,} env steps -> {out}")
-    print(f'load it: core.load_shaped_reward("{out}")')
+    if args.out is None and args.tensorboard is None:
+        parser.error(
+            "say what to export: --out DIR (the reward bundle), --tensorboard DIR, or both"
+        )
+    if args.tensorboard is not None:
+        _export_tensorboard(args, parser)
+    if args.out is not None:
+        described, steps, path = _checkpoint(args, parser)
+        out = export_bundle(path, args.out)
+        print(f"{described}, checkpoint at {steps:,} env steps -> {out}")
+        print(f'load it: core.load_shaped_reward("{out}")')
     return 0
+
+
+def _export_tensorboard(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    settings = _settings(args)
+    engine = make_engine(settings.database_url, pool_size=1)
+    try:
+        with Session(read_only(engine)) as session:
+            run = crud.read_run(session=session, run_id=args.run_id)
+            if run is None:
+                parser.error(f"no run {args.run_id} in the store {settings.database_url}")
+            series = crud.read_metric_series(session=session, run_id=run.id)
+            description = (
+                f"run {run.id}: {run.method} on {run.env}, seed {run.seed}, {run.total_steps:,} steps, "
+                f"status {run.status}; helpers: "
+                + (", ".join(f"{h['name']} = {h['expression']}" for h in run.helpers) or "none")
+            )
+    finally:
+        engine.dispose()
+    with TensorBoardWriter(args.tensorboard) as writer:
+        writer.write_text("run", description)
+        for key, (steps, values) in series.items():
+            writer.write_series(key, steps, values)
+    points = sum(len(steps) for steps, _ in series.values())
+    print(f"run {args.run_id}: {len(series)} series, {points:,} points -> {args.tensorboard}")
+    print(f"view them: tensorboard --logdir {args.tensorboard}")
+
+
+def _settings(args: argparse.Namespace) -> Settings:
+    return Settings(**({"db": args.db, "database_url": ""} if args.db is not None else {}))
 
 
 def _run_evaluate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:

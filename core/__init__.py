@@ -51,6 +51,7 @@ from core.shaping.verdict import FLIP_AT_MOST as VERDICT_FLIP_AT_MOST
 from core.shaping.verdict import KEEP_AT_LEAST as VERDICT_KEEP_AT_LEAST
 from core.shaping.verdict import WINDOW_FRACTION as VERDICT_WINDOW_FRACTION
 from core.shaping.verdict import HelperVerdict, SeedAgreement, helper_verdict, seed_agreement
+from core.tensorboard import TensorBoardWriter
 from core.train import train
 
 __all__ = [
@@ -90,6 +91,7 @@ __all__ = [
     "SeedAgreement",
     "ShapedRewardVectorWrapper",
     "ShapedRewardWrapper",
+    "TensorBoardWriter",
     "TrainConfig",
     "checkpoint_resumable",
     "compile_helper_reward",

@@ -97,7 +97,8 @@ def test_another_methods_hyperparameter_is_a_usage_error(capsys):
     assert "unknown hyperparameter(s) for method 'ppo': solver" in capsys.readouterr().err
 
 
-def test_the_summary_gives_each_helpers_verdict(capsys):
+def test_the_summary_gives_each_helpers_verdict(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # --no-record keeps the metrics in a CSV here
     code = main(
         [
             "train",

@@ -40,6 +40,11 @@ def test_no_record_leaves_no_store(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["train", *TINY_FLAGS, "--steps", "64", "--no-record"]) == 0
     assert not (tmp_path / "experiments.db").exists()
+    # ... but the metrics are kept: a long CSV in the working folder.
+    (metrics,) = tmp_path.glob("rewardlab-metrics-*.csv")
+    rows = metrics.read_text().splitlines()
+    assert rows[0] == "env_steps,key,value"
+    assert any(row.startswith("64,train/value_loss,") for row in rows)
 
 
 def test_the_store_defaults_to_rewardlab_db(tmp_path, monkeypatch):
