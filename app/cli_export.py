@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +14,7 @@ from app.checkpoints import available_checkpoints, choose_checkpoint, returns_at
 from app.config import Settings
 from app.db import crud
 from app.db.engine import make_engine, read_only
+from app.db.models import Run
 from core import TensorBoardWriter, evaluate_policy, export_bundle
 
 _CHECKPOINT_HELP = (
@@ -69,19 +72,11 @@ def _checkpoint(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tu
     wanted = args.checkpoint
     if wanted not in ("latest", "best") and not wanted.isdigit():
         parser.error(f"--checkpoint must be latest, best or env steps, not {wanted!r}")
-    settings = _settings(args)
-    engine = make_engine(settings.database_url, pool_size=1)
-    try:
-        with Session(read_only(engine)) as session:
-            run = crud.read_run(session=session, run_id=args.run_id)
-            if run is None:
-                parser.error(f"no run {args.run_id} in the store {settings.database_url}")
-            checkpoints = available_checkpoints(session, run, Path(settings.artifact_root))
-            steps = sorted(checkpoints)
-            returns = returns_at_checkpoints(session, run, steps)
-            described = f"run {run.id} ({run.method} on {run.env})"
-    finally:
-        engine.dispose()
+    with _stored_run(args, parser) as (session, run, settings):
+        checkpoints = available_checkpoints(session, run, Path(settings.artifact_root))
+        steps = sorted(checkpoints)
+        returns = returns_at_checkpoints(session, run, steps)
+        described = f"run {run.id} ({run.method} on {run.env})"
     if not steps:
         parser.error(f"run {args.run_id} has no checkpoint on disk")
     chosen = choose_checkpoint(steps, returns, wanted)
@@ -109,21 +104,13 @@ def _run_export(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
 
 
 def _export_tensorboard(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
-    settings = _settings(args)
-    engine = make_engine(settings.database_url, pool_size=1)
-    try:
-        with Session(read_only(engine)) as session:
-            run = crud.read_run(session=session, run_id=args.run_id)
-            if run is None:
-                parser.error(f"no run {args.run_id} in the store {settings.database_url}")
-            series = crud.read_metric_series(session=session, run_id=run.id)
-            description = (
-                f"run {run.id}: {run.method} on {run.env}, seed {run.seed}, {run.total_steps:,} steps, "
-                f"status {run.status}; helpers: "
-                + (", ".join(f"{h['name']} = {h['expression']}" for h in run.helpers) or "none")
-            )
-    finally:
-        engine.dispose()
+    with _stored_run(args, parser) as (session, run, _):
+        series = crud.read_metric_series(session=session, run_id=run.id)
+        description = (
+            f"run {run.id}: {run.method} on {run.env}, seed {run.seed}, {run.total_steps:,} steps, "
+            f"status {run.status}; helpers: "
+            + (", ".join(f"{h['name']} = {h['expression']}" for h in run.helpers) or "none")
+        )
     with TensorBoardWriter(args.tensorboard) as writer:
         writer.write_text("run", description)
         for key, (steps, values) in series.items():
@@ -133,8 +120,21 @@ def _export_tensorboard(args: argparse.Namespace, parser: argparse.ArgumentParse
     print(f"view them: tensorboard --logdir {args.tensorboard}")
 
 
-def _settings(args: argparse.Namespace) -> Settings:
-    return Settings(**({"db": args.db, "database_url": ""} if args.db is not None else {}))
+@contextlib.contextmanager
+def _stored_run(
+    args: argparse.Namespace, parser: argparse.ArgumentParser
+) -> Iterator[tuple[Session, Run, Settings]]:
+    """A read-only session on ``--db``'s store and the run ``RUN_ID`` names (exits when there is none)."""
+    settings = Settings(**({"db": args.db, "database_url": ""} if args.db is not None else {}))
+    engine = make_engine(settings.database_url, pool_size=1)
+    try:
+        with Session(read_only(engine)) as session:
+            run = crud.read_run(session=session, run_id=args.run_id)
+            if run is None:
+                parser.error(f"no run {args.run_id} in the store {settings.database_url}")
+            yield session, run, settings
+    finally:
+        engine.dispose()
 
 
 def _run_evaluate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:

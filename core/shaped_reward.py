@@ -169,13 +169,12 @@ def _env_action_vector(action: Any) -> np.ndarray:
     return np.atleast_1d(np.asarray(action, dtype=np.float64)).reshape(-1)
 
 
-class ShapedRewardWrapper(gym.Wrapper[Any, Any, Any, Any]):
-    """Replaces the env's reward with the run's learned reward (see the module docstring)."""
+class _TransitionRewardWrapper(gym.Wrapper[Any, Any, Any, Any]):
+    """Keeps what a reward of a transition reads besides the step's own values: s_t and its index t within
+    the episode. Subclasses give ``_reward`` (the new reward and its terms for ``info["reward_terms"]``)."""
 
-    def __init__(self, env: gym.Env[Any, Any], reward: LearnedReward, *, seed: int = 0) -> None:
+    def __init__(self, env: gym.Env[Any, Any], *, seed: int) -> None:
         super().__init__(env)
-        _check_spaces(env, reward.description)
-        self.reward = reward
         self._rng = np.random.default_rng(seed)
         self._obs: np.ndarray | None = None
         self._episode_step = 0
@@ -190,22 +189,57 @@ class ShapedRewardWrapper(gym.Wrapper[Any, Any, Any, Any]):
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
         next_obs, reward, terminated, truncated, info = self.env.step(action)
+        next_array = np.asarray(next_obs, dtype=np.float64)
+        shaped, terms = self._reward(
+            self._obs, action, next_array, float(reward), bool(terminated), bool(truncated)
+        )
+        info = dict(info)
+        info["reward_terms"] = terms
+        self._obs = next_array
+        self._episode_step += 1
+        return next_obs, shaped, terminated, truncated, info
+
+    def _reward(
+        self,
+        obs: np.ndarray,
+        action: Any,
+        next_obs: np.ndarray,
+        reward: float,
+        terminated: bool,
+        truncated: bool,
+    ) -> tuple[float, dict[str, Any]]:
+        raise NotImplementedError
+
+
+class ShapedRewardWrapper(_TransitionRewardWrapper):
+    """Replaces the env's reward with the run's learned reward (see the module docstring)."""
+
+    def __init__(self, env: gym.Env[Any, Any], reward: LearnedReward, *, seed: int = 0) -> None:
+        super().__init__(env, seed=seed)
+        _check_spaces(env, reward.description)
+        self.reward = reward
+
+    def _reward(
+        self,
+        obs: np.ndarray,
+        action: Any,
+        next_obs: np.ndarray,
+        reward: float,
+        terminated: bool,
+        truncated: bool,
+    ) -> tuple[float, dict[str, Any]]:
         rollout = self.reward.transitions(
-            obs=self._obs[None, None],
+            obs=obs[None, None],
             env_actions=_env_action_vector(action)[None, None],
             policy_actions=_policy_action(self.env.action_space, action)[None, None],
-            next_obs=np.asarray(next_obs, dtype=np.float64)[None, None],
-            rewards=np.array([[float(reward)]]),
+            next_obs=next_obs[None, None],
+            rewards=np.array([[reward]]),
             terminated=np.array([[terminated]]),
             ended=np.array([[terminated or truncated]]),
             episode_step=np.array([[self._episode_step]]),
         )
         terms = self.reward.terms(rollout, self._rng)
-        info = dict(info)
-        info["reward_terms"] = _info_terms(terms, 0, self.reward)
-        self._obs = np.asarray(next_obs, dtype=np.float64)
-        self._episode_step += 1
-        return next_obs, float(terms.shaped[0, 0]), terminated, truncated, info
+        return float(terms.shaped[0, 0]), _info_terms(terms, 0, self.reward)
 
 
 class ShapedRewardVectorWrapper(gym.vector.VectorWrapper):
@@ -312,7 +346,7 @@ def load_shaped_reward(
     return ShapedRewardWrapper(env, reward, seed=seed)
 
 
-class HelperRewardWrapper(gym.Wrapper[Any, Any, Any, Any]):
+class HelperRewardWrapper(_TransitionRewardWrapper):
     """r_p + sum_i w_i r_h_i with the helper expressions alone (w_i = 1 unless given): naive shaping, the
     expressions exactly as RewardLab compiles them (no eval). Each r_h_i is in ``info["reward_terms"]``."""
 
@@ -324,7 +358,7 @@ class HelperRewardWrapper(gym.Wrapper[Any, Any, Any, Any]):
         weights: Sequence[float] | None = None,
         seed: int = 0,
     ) -> None:
-        super().__init__(env)
+        super().__init__(env, seed=seed)
         if env.spec is None:
             raise ValueError("the env has no spec: make it with gymnasium.make(env_id)")
         specs = [
@@ -339,38 +373,27 @@ class HelperRewardWrapper(gym.Wrapper[Any, Any, Any, Any]):
         )
         if self.weights.shape != (len(specs),):
             raise ValueError(f"{len(specs)} helpers but {self.weights.size} weights")
-        self._rng = np.random.default_rng(seed)
-        self._obs: np.ndarray | None = None
-        self._episode_step = 0
 
-    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        obs, info = self.env.reset(**kwargs)
-        self._obs = np.asarray(obs, dtype=np.float64)
-        self._episode_step = 0
-        return obs, info
-
-    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        if self._obs is None:
-            raise RuntimeError("call reset() before step()")
-        next_obs, reward, terminated, truncated, info = self.env.step(action)
+    def _reward(
+        self,
+        obs: np.ndarray,
+        action: Any,
+        next_obs: np.ndarray,
+        reward: float,
+        terminated: bool,
+        truncated: bool,
+    ) -> tuple[float, dict[str, Any]]:
         inputs = HelperInputs(
-            obs=self._obs[None],
+            obs=obs[None],
             action=_env_action_vector(action)[None],
-            next_obs=np.asarray(next_obs, dtype=np.float64)[None],
+            next_obs=next_obs[None],
             t=np.array([float(self._episode_step)]),
             done=np.array([float(terminated or truncated)]),
         )
         values = np.array([float(h(inputs, rng=self._rng).values[0]) for h in self.helpers])
-        shaped = float(reward) + float(self.weights @ values) if values.size else float(reward)
-        info = dict(info)
-        info["reward_terms"] = {
-            "r_p": float(reward),
-            "r_h": dict(zip(self.names, values.tolist(), strict=True)),
-            "reward": shaped,
-        }
-        self._obs = np.asarray(next_obs, dtype=np.float64)
-        self._episode_step += 1
-        return next_obs, shaped, terminated, truncated, info
+        shaped = reward + float(self.weights @ values) if values.size else reward
+        terms = {"r_p": reward, "r_h": dict(zip(self.names, values.tolist(), strict=True))}
+        return shaped, {**terms, "reward": shaped}
 
 
 def export_bundle(checkpoint: str | Path, out_dir: str | Path) -> Path:
