@@ -229,7 +229,7 @@ def screenshot(page: Page) -> Callable[[str], Path]:
         path = ARTIFACTS / f"{name}.png"
         # From the top: the sticky sidebar and aside where a person first sees them.
         page.evaluate("window.scrollTo(0, 0)")
-        page.screenshot(path=str(path), full_page=True)
+        page.screenshot(path=str(path), full_page=True, timeout=60_000)  # slow under load
         return path
 
     return take

@@ -40,11 +40,15 @@ MIN_STD = 6.0
 """Standard deviation of the grey levels a drawn scene shows at least."""
 
 
+SCREENSHOT_TIMEOUT_MS = 120_000
+
+
 def canvas_image(page: Page) -> Image.Image:
     """The part of the page's WebGL canvas left of viser's GUI panel (which overlays its right side)."""
     box = page.locator("canvas").first.bounding_box()
     assert box is not None
-    shot = Image.open(io.BytesIO(page.screenshot())).convert("RGB")
+    # A software-rendered WebGL frame on a loaded machine takes far longer than the default 15 s.
+    shot = Image.open(io.BytesIO(page.screenshot(timeout=SCREENSHOT_TIMEOUT_MS))).convert("RGB")
     scale = shot.width / page.viewport_size["width"]
     left, top = int(box["x"] * scale), int(box["y"] * scale)
     right = int((box["x"] + box["width"] * 0.6) * scale)
@@ -104,7 +108,7 @@ def test_the_run_page_button_opens_the_3d_view_in_a_new_tab(
         viewer.wait_for_url(re.compile(r"^http://127\.0\.0\.1:\d+/$"), timeout=30_000)
         wait_for_scene(viewer)
         ARTIFACTS.mkdir(exist_ok=True)
-        viewer.screenshot(path=str(ARTIFACTS / "viewer-hopper.png"))
+        viewer.screenshot(path=str(ARTIFACTS / "viewer-hopper.png"), timeout=SCREENSHOT_TIMEOUT_MS)
         expect(viewer.get_by_text("Rewards per step")).to_be_visible()
         expect(page.get_by_role("link", name="Download recording (.viser)")).to_be_visible()
         replay = page.get_by_role("link", name="Replay recording").get_attribute("href")
