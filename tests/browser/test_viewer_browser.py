@@ -41,13 +41,14 @@ MIN_STD = 6.0
 
 
 SCREENSHOT_TIMEOUT_MS = 120_000
+"""Waits on viser's WebGL canvas (its client starting, a software-rendered frame): a slow machine takes far
+longer than the pages' default 15 s (CI saw both time out on a machine running Python about 5x slower)."""
 
 
 def canvas_image(page: Page) -> Image.Image:
     """The part of the page's WebGL canvas left of viser's GUI panel (which overlays its right side)."""
     box = page.locator("canvas").first.bounding_box()
     assert box is not None
-    # A software-rendered WebGL frame on a loaded machine takes far longer than the default 15 s.
     shot = Image.open(io.BytesIO(page.screenshot(timeout=SCREENSHOT_TIMEOUT_MS))).convert("RGB")
     scale = shot.width / page.viewport_size["width"]
     left, top = int(box["x"] * scale), int(box["y"] * scale)
@@ -64,7 +65,7 @@ def is_drawn(image: Image.Image) -> bool:
 
 def wait_for_scene(page: Page, timeout: float = 20.0) -> Image.Image:
     """The canvas once it shows a drawn scene (screenshots in software rendering take a second: few tries)."""
-    page.locator("canvas").first.wait_for(state="visible")
+    page.locator("canvas").first.wait_for(state="visible", timeout=SCREENSHOT_TIMEOUT_MS)
     page.wait_for_timeout(1000)
     deadline = time.monotonic() + timeout
     while True:
@@ -122,7 +123,7 @@ def test_the_run_page_button_opens_the_3d_view_in_a_new_tab(
             replay_page.goto(server.url + replay)
         recording = response_info.value
         assert recording.ok and len(recording.body()) > 1000
-        replay_page.locator("canvas").first.wait_for(state="visible")
+        replay_page.locator("canvas").first.wait_for(state="visible", timeout=SCREENSHOT_TIMEOUT_MS)
         viewer.close()
         replay_page.close()
         page.close()
