@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import logging
 import sys
 import time
@@ -33,10 +34,13 @@ from core import (
     RunProgress,
     TensorBoardWriter,
     TrainConfig,
+    config_from_dict,
     describe_hyperparameters,
     helper_verdict,
     list_env_ids,
     make_train_config,
+    read_run_config,
+    resolve_device,
     run_reproduction,
     train,
     write_report,
@@ -74,17 +78,38 @@ def _add_train_parser(commands: Any) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     train_parser.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="CONFIG_YAML",
+        help="train exactly the run that this config.yaml describes (every run folder has one; "
+        "GET /api/runs/{id} has it as resolved_config); --out, --device, --checkpoint-every, --db, "
+        "--no-record and --tensorboard still apply, the run's own settings are the file's",
+    )
+    # Run settings default to None so that --config can tell which were given (and refuse them).
+    train_parser.add_argument(
         "--env",
-        default="CartPole-v1",
-        help=f"Gymnasium env id ({', '.join(list_env_ids())}, or any registered id)",
+        default=None,
+        help=f"Gymnasium env id ({', '.join(list_env_ids())}, or any registered id; default CartPole-v1)",
     )
     train_parser.add_argument(
-        "--method", default="ppo", choices=sorted(METHODS), help="training method"
+        "--method", default=None, choices=sorted(METHODS), help="training method (default ppo)"
     )
-    train_parser.add_argument("--steps", type=int, default=100_000, help="total environment steps")
-    train_parser.add_argument("--seed", type=int, default=1, help="random seed")
     train_parser.add_argument(
-        "--delay", type=int, default=0, help="release the primary reward every N steps (0 = off)"
+        "--steps", type=int, default=None, help="total environment steps (default 100000)"
+    )
+    train_parser.add_argument("--seed", type=int, default=None, help="random seed (default 1)")
+    train_parser.add_argument(
+        "--delay",
+        type=int,
+        default=None,
+        help="release the primary reward every N steps (default 0: off)",
+    )
+    train_parser.add_argument(
+        "--device",
+        default=None,
+        help="auto (a CUDA GPU when torch sees one, else the CPU), cpu, cuda or cuda:N (default auto, "
+        "or the --config file's)",
     )
     train_parser.add_argument(
         "--helper",
@@ -186,25 +211,53 @@ def parse_helpers(values: Sequence[str]) -> tuple[HelperSpec, ...]:
     return tuple(helpers)
 
 
+RUN_SETTING_FLAGS = {name: f"--{name}" for name in ("env", "method", "steps", "seed", "delay")}
+
+
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    """The run's TrainConfig: from the flags, or from ``--config``'s file with only its place changed.
+
+    Raises:
+        ValueError: invalid settings, or run settings given beside ``--config`` (named).
+    """
     # A flag of another method's hyperparameter is refused by make_train_config, naming the valid ones.
     hyperparameters = {k[3:]: v for k, v in vars(args).items() if k.startswith("hp_")}
+    if args.config is not None:
+        given = [
+            flag for name, flag in RUN_SETTING_FLAGS.items() if getattr(args, name) is not None
+        ]
+        given += ["--helper"] * bool(args.helper)
+        given += ["--" + name.replace("_", "-") for name in hyperparameters]
+        if given:
+            raise ValueError(
+                f"--config {args.config} sets the whole run; drop {', '.join(given)} "
+                "(or edit the file)"
+            )
+        data, _provenance = read_run_config(args.config)
+        config = dataclasses.replace(
+            config_from_dict(data), run_dir=args.out, checkpoint_every_steps=args.checkpoint_every
+        )
+        return config if args.device is None else dataclasses.replace(config, device=args.device)
     return make_train_config(
-        env_id=args.env,
-        method=args.method,
-        total_steps=args.steps,
-        seed=args.seed,
-        delay=args.delay,
+        env_id="CartPole-v1" if args.env is None else args.env,
+        method="ppo" if args.method is None else args.method,
+        total_steps=100_000 if args.steps is None else args.steps,
+        seed=1 if args.seed is None else args.seed,
+        delay=0 if args.delay is None else args.delay,
         helpers=parse_helpers(args.helper),
         hyperparameters=hyperparameters,
         run_dir=args.out,
         checkpoint_every_steps=args.checkpoint_every,
+        device="auto" if args.device is None else args.device,
     )
 
 
 def _run_train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     try:
         config = config_from_args(args)
+        resolve_device(
+            config.device
+        )  # a GPU asked for but absent is the user's error, before anything runs
     except ValueError as error:
         parser.error(str(error))
     store = None if args.no_record else _open_store(args, config)

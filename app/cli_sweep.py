@@ -17,23 +17,18 @@ The file is the body of ``POST /api/sweeps``::
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
 import sys
-import time
-import urllib.error
-import urllib.parse
-import urllib.request
 from pathlib import Path
 from typing import Any
 
+import httpx
 import yaml
 from pydantic import ValidationError
 
+from app.client import ApiError, Client, default_url, format_detail
+from app.schemas import SweepPublic
 from app.sweeps import label_text
-
-FINISHED_STATUSES = ("finished", "failed", "cancelled", "interrupted")
 
 
 def add_sweep_parser(commands: Any) -> None:
@@ -50,7 +45,7 @@ def add_sweep_parser(commands: Any) -> None:
     parser.add_argument(
         "--url",
         default=None,
-        help="the service (default http://127.0.0.1:$REWARDLAB_PORT, port 8000)",
+        help="the service (default $REWARDLAB_URL, else http://127.0.0.1:$REWARDLAB_PORT, port 8000)",
     )
     parser.add_argument(
         "--token", default=None, help="API token (default $REWARDLAB_TOKEN, if the service has one)"
@@ -82,39 +77,6 @@ def load_sweep_file(path: Path) -> dict[str, Any]:
     return data
 
 
-def format_errors(detail: Any) -> str:
-    """A 422's ``detail`` as one line per problem: where it is, what is wrong (and the position)."""
-    if not isinstance(detail, list):
-        return str(detail)
-    lines = []
-    for item in detail:
-        where = ".".join(str(part) for part in item.get("loc", [])[1:]) or "(body)"
-        position = (
-            f" (characters {item['position']}-{item['end_position']})" if "position" in item else ""
-        )
-        lines.append(f"  {where}: {item.get('msg')}{position}")
-    return "\n".join(lines)
-
-
-class ServiceClient:
-    """Just enough of the REST API for a sweep, on the standard library."""
-
-    def __init__(self, url: str, token: str | None) -> None:
-        self.url = url.rstrip("/")
-        self.token = token
-
-    def request(self, method: str, path: str, body: Any = None) -> Any:
-        data = None if body is None else json.dumps(body).encode()
-        request = urllib.request.Request(self.url + path, data=data, method=method)
-        request.add_header("Accept", "application/json")
-        if data is not None:
-            request.add_header("Content-Type", "application/json")
-        if self.token:
-            request.add_header("Authorization", f"Bearer {self.token}")
-        with urllib.request.urlopen(request, timeout=60) as response:
-            return json.loads(response.read() or b"null")
-
-
 def run_sweep_command(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     try:
         body = load_sweep_file(args.file)
@@ -122,29 +84,29 @@ def run_sweep_command(args: argparse.Namespace, parser: argparse.ArgumentParser)
         parser.error(str(error))
     if args.dry_run:
         return _dry_run(body)
-    url = args.url or f"http://127.0.0.1:{os.environ.get('REWARDLAB_PORT', '8000')}"
-    client = ServiceClient(url, args.token or os.environ.get("REWARDLAB_TOKEN"))
-    try:
-        sweep = client.request("POST", "/api/sweeps", body)
-    except urllib.error.HTTPError as error:
-        detail = json.loads(error.read() or b"{}").get("detail")
+    url = (args.url or default_url()).rstrip("/")
+    with Client(url, token=args.token) as client:
+        try:
+            sweep = client.create_sweep(body)
+        except ApiError as error:
+            print(
+                f"the service refused the sweep (HTTP {error.status_code}):\n"
+                f"{format_detail(error.detail)}",
+                file=sys.stderr,
+            )
+            return 2
+        except httpx.TransportError as error:
+            print(f"cannot reach the service at {url}: {error}", file=sys.stderr)
+            print("start it with `rewardlab serve`, or pass --url", file=sys.stderr)
+            return 2
         print(
-            f"the service refused the sweep (HTTP {error.code}):\n{format_errors(detail)}",
-            file=sys.stderr,
+            f"sweep {sweep.id} ({sweep.name}): {sweep.num_runs} runs queued, "
+            f"runs {_id_ranges(sweep.run_ids)}"
         )
-        return 2
-    except urllib.error.URLError as error:
-        print(f"cannot reach the service at {url}: {error.reason}", file=sys.stderr)
-        print("start it with `rewardlab serve`, or pass --url", file=sys.stderr)
-        return 2
-    print(
-        f"sweep {sweep['id']} ({sweep['name']}): {sweep['num_runs']} runs queued, "
-        f"runs {_id_ranges(sweep['run_ids'])}"
-    )
-    print(f"compare: {url}/#/compare?sweep={sweep['id']}")
-    if not args.wait:
-        return 0
-    return _follow(client, sweep, args.poll_interval)
+        print(f"compare: {url}/#/compare?sweep={sweep.id}")
+        if not args.wait:
+            return 0
+        return _follow(client, sweep.id, args.poll_interval)
 
 
 def _dry_run(body: dict[str, Any]) -> int:
@@ -156,10 +118,10 @@ def _dry_run(body: dict[str, Any]) -> int:
         plan = plan_sweep(SweepCreate.model_validate(body))
     except ValidationError as error:
         items = [{**e, "loc": ["body", *e["loc"]]} for e in error.errors(include_url=False)]
-        print(f"the sweep is not valid:\n{format_errors(items)}", file=sys.stderr)
+        print(f"the sweep is not valid:\n{format_detail(items)}", file=sys.stderr)
         return 2
     except RunValidationError as error:
-        print(f"the sweep is not valid:\n{format_errors(error.errors)}", file=sys.stderr)
+        print(f"the sweep is not valid:\n{format_detail(error.errors)}", file=sys.stderr)
         return 2
     axes = [axis.name for axis in plan.axes]
     print(f"{len(plan.runs)} runs over {' x '.join(axes)}:")
@@ -169,20 +131,15 @@ def _dry_run(body: dict[str, Any]) -> int:
     return 0
 
 
-def _follow(client: ServiceClient, sweep: dict[str, Any], poll_interval: float) -> int:
-    last = None
-    while True:
-        sweep = client.request("GET", f"/api/sweeps/{sweep['id']}")
-        counts = ", ".join(f"{n} {s}" for s, n in sorted(sweep["status_counts"].items()))
-        if counts != last:
-            print(f"sweep {sweep['id']}: {counts}", flush=True)
-            last = counts
-        if sweep["status"] not in ("queued", "running"):
-            break
-        time.sleep(poll_interval)
-    runs = client.request("GET", f"/api/runs?sweep={sweep['id']}&limit=1000&sort=id")["data"]
-    print(summarise(runs, [a["name"] for a in sweep["axes"]]))
-    return 0 if sweep["status"] == "finished" else 1
+def _follow(client: Client, sweep_id: int, poll_interval: float) -> int:
+    def show(sweep: SweepPublic) -> None:
+        counts = ", ".join(f"{n} {s}" for s, n in sorted(sweep.status_counts.items()))
+        print(f"sweep {sweep.id}: {counts}", flush=True)
+
+    sweep = client.wait_sweep(sweep_id, poll_interval=poll_interval, on_change=show)
+    runs = [run.model_dump(mode="json") for run in client.runs(sweep=sweep_id, sort="id")]
+    print(summarise(runs, [axis.name for axis in sweep.axes]))
+    return 0 if sweep.status == "finished" else 1
 
 
 def summarise(runs: list[dict[str, Any]], axes: list[str]) -> str:

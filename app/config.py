@@ -62,7 +62,8 @@ class Settings(BaseSettings):
     """CPUs each run asks Ray for: a run starts only when a node has them free."""
     ray_gpus_per_run: float = Field(default=0.0, ge=0)
     """GPUs each run asks Ray for (0: none; a fraction shares a GPU). Ray then sets the worker's
-    ``CUDA_VISIBLE_DEVICES``; service runs still train on the CPU (their TrainConfig's ``device``)."""
+    ``CUDA_VISIBLE_DEVICES`` to the GPU it reserved, and a run on device ``auto`` (the default) trains on
+    it; with 0, Ray hides every GPU and ``auto`` trains on the CPU."""
     token: str | None = None
     """When set, every /api request except ``GET /api/health`` needs ``Authorization: Bearer <token>``."""
     heartbeat_interval_s: float = Field(default=2.0, gt=0)

@@ -1,7 +1,8 @@
-"""From a run request (an API body or a stored row) to a ``core.TrainConfig``, with every problem reported.
+"""From a run request (an API body) to a ``core.TrainConfig``, with every problem reported.
 
-The API validates a run completely before storing anything, and the worker rebuilds the same TrainConfig from
-the stored row with :func:`build_train_config`, so what was accepted is exactly what trains.
+The API validates a run completely and builds its TrainConfig once, before storing anything; the store keeps
+that config whole (``Run.resolved_config``, every hyperparameter) and the worker trains exactly it
+(:func:`stored_train_config`), so what was accepted is what trains.
 """
 
 from __future__ import annotations
@@ -20,6 +21,16 @@ from app.schemas import HELPER_NAME_PATTERN
 
 ErrorItem = dict[str, Any]
 """One 422 detail item, FastAPI's shape (``loc``, ``msg``, ``type``) plus extra keys where useful."""
+
+
+@dataclasses.dataclass(frozen=True)
+class AcceptedRun:
+    """A validated run request, as the store keeps it."""
+
+    config: dict[str, Any]
+    """The hyperparameters as submitted (only those given), normalised to JSON."""
+    resolved_config: dict[str, Any]
+    """Every setting it trains with: ``core.config_to_dict`` of the TrainConfig built once from the request."""
 
 
 class RunValidationError(ValueError):
@@ -127,8 +138,14 @@ def validate_run_request(
     seed: int,
     delay: int,
     config: Mapping[str, Any],
-) -> dict[str, Any]:
-    """Check everything about a run that needs core; returns the normalised hyperparameters to store.
+    device: str = "auto",
+    check_device: bool = False,
+) -> AcceptedRun:
+    """Check everything about a run that needs core; returns what to store: the normalised hyperparameters
+    as submitted and the whole TrainConfig built from them.
+
+    ``check_device`` refuses a CUDA device this machine lacks (the local backend trains here; a Ray
+    cluster's GPUs are elsewhere, so its runs are checked by their worker).
 
     Raises:
         RunValidationError: with one item per problem (all of them, not just the first).
@@ -183,14 +200,25 @@ def validate_run_request(
                     )
                 )
 
+    if not core.DEVICE_PATTERN.match(device):
+        errors.append(
+            error_item(["device"], f"device must be auto, cpu, cuda or cuda:N, got {device!r}")
+        )
+    elif check_device:
+        try:
+            core.resolve_device(device)
+        except ValueError as error:
+            errors.append(error_item(["device"], str(error), "unavailable_device"))
+
     normalized: dict[str, Any] = {}
     if method_known:
         normalized, config_errors = check_hyperparameters(method, config)
         errors += config_errors
+    train_config = None
     if not errors:
         # Cross-field rules (e.g. num_minibatches divides num_envs * num_steps) live in core's dataclasses.
         try:
-            build_train_config(
+            train_config = build_train_config(
                 env=env,
                 method=method,
                 helpers=helpers,
@@ -199,12 +227,13 @@ def validate_run_request(
                 delay=delay,
                 config=normalized,
                 run_dir=None,
+                device=device,
             )
         except (ValueError, TypeError) as error:
             errors.append(error_item(["config"], str(error)))
-    if errors:
+    if errors or train_config is None:
         raise RunValidationError(errors)
-    return normalized
+    return AcceptedRun(config=normalized, resolved_config=core.config_to_dict(train_config))
 
 
 CHECKPOINTS_PER_RUN = 10
@@ -227,8 +256,9 @@ def build_train_config(
     config: Mapping[str, Any],
     run_dir: str | None,
     checkpoint_every_steps: int = 0,
+    device: str = "auto",
 ) -> core.TrainConfig:
-    """The TrainConfig of a run (the stored hyperparameters are JSON: lists become the tuples core expects).
+    """The TrainConfig of a run request (the hyperparameters are JSON: lists become the tuples core expects).
 
     Raises:
         ValueError: invalid values (core's message).
@@ -243,4 +273,28 @@ def build_train_config(
         hyperparameters=_typed_hyperparameters(method, config),
         run_dir=run_dir,
         checkpoint_every_steps=checkpoint_every_steps,
+        device=device,
+    )
+
+
+def stored_train_config(
+    *,
+    resolved_config: Mapping[str, Any] | None,
+    request: Mapping[str, Any],
+    run_dir: str,
+) -> core.TrainConfig:
+    """What a stored run trains: its resolved config, saving checkpoints into ``run_dir``.
+
+    ``request`` (:func:`app.db.crud.train_config_fields`) rebuilds the config of a run stored before the
+    whole config was kept.
+
+    Raises:
+        ValueError: the stored config is no longer valid (a row from another version of RewardLab).
+    """
+    if resolved_config is not None:
+        config = core.config_from_dict(resolved_config)
+    else:
+        config = build_train_config(**request, run_dir=None)
+    return dataclasses.replace(
+        config, run_dir=run_dir, checkpoint_every_steps=checkpoint_interval(config.total_steps)
     )

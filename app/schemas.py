@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import datetime as dt
 import re
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
 
+import core
 from app.config import MAX_DELAY, MAX_HELPERS, MAX_SEED, MAX_TOTAL_STEPS
 
 RunStatus = Literal["queued", "running", "finished", "failed", "cancelled", "interrupted"]
@@ -228,6 +229,16 @@ def _clean_tags(tags: list[str]) -> list[str]:
     return cleaned
 
 
+Device = Annotated[
+    str,
+    Field(
+        pattern=core.DEVICE_PATTERN.pattern,
+        description="Where the run computes: ``auto`` (a CUDA GPU when its worker sees one, else the CPU; "
+        "a Ray run that reserved a GPU sees it), ``cpu``, ``cuda`` or ``cuda:N``.",
+    ),
+]
+
+
 class RunCreate(BaseModel):
     """A run to train. ``config`` holds flat hyperparameters (see ``GET /api/methods``), only those to change."""
 
@@ -240,6 +251,7 @@ class RunCreate(BaseModel):
     seed: int = Field(default=1, ge=0, le=MAX_SEED)
     delay: int = Field(default=0, ge=0, le=MAX_DELAY)
     config: dict[str, Any] = Field(default_factory=dict)
+    device: Device = "auto"
     tags: list[Tag] = Field(default_factory=list, max_length=MAX_TAGS)
     notes: Text = Field(default="", max_length=MAX_NOTES_LENGTH)
 
@@ -279,6 +291,54 @@ class RunSummary(BaseModel):
     """Per helper: steps whose value was NaN or inf and was replaced by 0, over the whole run."""
 
 
+class _ResolvedConfigBase(BaseModel):
+    """Every setting of a run (``core.TrainConfig``), each hyperparameter resolved to the value it trains
+    with. ``rewardlab train --config`` trains it again from the run folder's ``config.yaml``."""
+
+    env_id: str
+    total_steps: int
+    seed: int
+    delay: int
+    helpers: list[HelperPublic]
+    ppo: core.PPOConfig
+    device: str
+    """As asked for (``auto`` included); ``provenance.device`` says what it ran on."""
+    torch_threads: int
+    run_dir: str | None = None
+    checkpoint_every_steps: int = 0
+
+
+def _resolved_config_model(spec: core.MethodSpec) -> type[_ResolvedConfigBase]:
+    method_config: Any = (spec.config_cls, ...) if spec.config_cls else (None, None)
+    name = "".join(part.capitalize() for part in spec.id.split("_"))
+    return create_model(
+        f"{name}ResolvedConfig",
+        __base__=_ResolvedConfigBase,
+        method=(Literal[spec.id], ...),
+        method_config=method_config,
+    )
+
+
+ResolvedConfig = Annotated[
+    Union[tuple(_resolved_config_model(spec) for spec in core.METHODS.values())],  # noqa: UP007
+    Field(discriminator="method"),
+]
+"""A run's whole config: a union of one model per method, told apart by ``method``."""
+
+
+class Provenance(BaseModel):
+    """What trained a run: set by its worker when training starts."""
+
+    versions: dict[str, str]
+    """rewardlab, Python, torch, gymnasium, mujoco, numpy."""
+    git_commit: str | None
+    """RewardLab's commit when it runs from a git checkout (``+dirty`` with uncommitted changes)."""
+    device: str
+    """What it computed on: ``cpu`` or ``cuda:0 (<GPU name>)``."""
+    torch_cuda: str | None
+    """The CUDA version torch was built for (None for a CPU build)."""
+
+
 class RunPublic(BaseModel):
     id: int
     status: RunStatus
@@ -310,6 +370,11 @@ class RunPublic(BaseModel):
     """Its point of the sweep's grid: axis -> value label (``{"method": "ppo", "seed": 2}``)."""
     resumes: int = 0
     """How many times the run was resumed after an interruption (``POST /api/runs/{id}/resume``)."""
+    resolved_config: ResolvedConfig | None = None
+    """Every setting the run trains with, built once when it was accepted (null for runs stored before
+    RewardLab kept it); ``config`` holds only what the request changed."""
+    provenance: Provenance | None = None
+    """Versions, git commit and device of the worker that trained it (null until it starts)."""
 
 
 class RunsPublic(BaseModel):
@@ -513,6 +578,7 @@ class SweepCreate(BaseModel):
     seed: int = Field(default=1, ge=0, le=MAX_SEED)
     delay: int = Field(default=0, ge=0, le=MAX_DELAY)
     config: dict[str, Any] = Field(default_factory=dict)
+    device: Device = "auto"
     # Each run adds ``sweep:<id>`` and one ``<axis>=<value>`` per axis to these.
     tags: list[Tag] = Field(default_factory=list, max_length=MAX_TAGS - 1 - MAX_SWEEP_AXES)
     notes: Text = Field(default="", max_length=MAX_NOTES_LENGTH)

@@ -20,6 +20,7 @@ from typing import Any
 
 import core
 from app.run_config import (
+    AcceptedRun,
     ErrorItem,
     RunValidationError,
     error_item,
@@ -54,6 +55,8 @@ class PlannedRun:
     delay: int
     config: dict[str, Any]
     """Normalised hyperparameters, as ``validate_run_request`` returns them."""
+    resolved_config: dict[str, Any]
+    """Every setting the run trains with (``core.config_to_dict``)."""
     point: dict[str, Any]
     """Axis -> value label (None where the axis does not apply to the run's method)."""
 
@@ -170,6 +173,7 @@ def _make_point(spec: SweepCreate, axes: Sequence[Axis], combination: Sequence[i
         "total_steps": spec.total_steps,
         "seed": spec.seed,
         "delay": spec.delay,
+        "device": spec.device,
     }
     config = dict(spec.config)
     point: dict[str, Any] = {}
@@ -226,7 +230,7 @@ def _check_names(spec: SweepCreate, axes: Sequence[Axis]) -> None:
         raise RunValidationError(errors)
 
 
-def _validate(point: _Point) -> dict[str, Any]:
+def _validate(point: _Point, *, check_device: bool) -> AcceptedRun:
     fields = point.fields
     return validate_run_request(
         env=fields["env"],
@@ -236,11 +240,13 @@ def _validate(point: _Point) -> dict[str, Any]:
         seed=fields["seed"],
         delay=fields["delay"],
         config=point.config,
+        device=fields["device"],
+        check_device=check_device,
     )
 
 
-def plan_sweep(spec: SweepCreate) -> SweepPlan:
-    """Expand and validate the sweep; nothing is stored.
+def plan_sweep(spec: SweepCreate, *, check_device: bool = False) -> SweepPlan:
+    """Expand and validate the sweep; nothing is stored. ``check_device``: as in ``validate_run_request``.
 
     Raises:
         RunValidationError: every problem found, each located in the sweep's body, none repeated.
@@ -256,7 +262,7 @@ def plan_sweep(spec: SweepCreate) -> SweepPlan:
 
     _check_names(spec, axes)
     errors: dict[str, ErrorItem] = {}
-    validated: dict[str, dict[str, Any] | None] = {}
+    validated: dict[str, AcceptedRun | None] = {}
     runs: list[PlannedRun] = []
     seen_runs: set[str] = set()
     for combination in itertools.product(*(range(len(a.values)) for a in axes)):
@@ -271,7 +277,7 @@ def plan_sweep(spec: SweepCreate) -> SweepPlan:
         )
         if check_key not in validated:
             try:
-                validated[check_key] = _validate(point)
+                validated[check_key] = _validate(point, check_device=check_device)
             except RunValidationError as error:
                 validated[check_key] = None
                 for item in error.errors:
@@ -279,9 +285,17 @@ def plan_sweep(spec: SweepCreate) -> SweepPlan:
                         item, grid_config=axis_names, helpers_label=point.helpers_label
                     )
                     errors.setdefault(json.dumps(placed, sort_keys=True, default=str), placed)
-        normalized = validated[check_key]
-        if normalized is not None:
-            runs.append(PlannedRun(**point.fields, config=normalized, point=point.point))
+        accepted = validated[check_key]
+        if accepted is not None:
+            fields = {k: v for k, v in point.fields.items() if k != "device"}
+            runs.append(
+                PlannedRun(
+                    **fields,
+                    config=accepted.config,
+                    resolved_config={**accepted.resolved_config, "seed": point.fields["seed"]},
+                    point=point.point,
+                )
+            )
     if errors:
         raise RunValidationError(list(errors.values()))
     return SweepPlan(axes=axes, runs=runs)

@@ -3,7 +3,16 @@
 The public API below is the whole door the app uses.
 """
 
-from core.config import HelperSpec, Hyperparameter, PPOConfig, TrainConfig, describe_hyperparameters
+from core.config import (
+    DEVICE_PATTERN,
+    HelperSpec,
+    Hyperparameter,
+    PPOConfig,
+    TrainConfig,
+    config_to_dict,
+    describe_hyperparameters,
+)
+from core.device import describe_device, resolve_device
 from core.envs.registry import describe_env, list_env_ids, make_env
 from core.envs.variables import EnvDescription
 from core.events import (
@@ -17,7 +26,15 @@ from core.events import (
     helper_metric_key,
     is_metric_key,
 )
-from core.methods import METHODS, MethodSpec, get_method, make_train_config
+from core.methods import METHODS, MethodSpec, config_from_dict, get_method, make_train_config
+from core.provenance import (
+    RUN_CONFIG_FILE,
+    git_commit,
+    package_versions,
+    read_run_config,
+    run_provenance,
+    write_run_config,
+)
 from core.reproduce import (
     EXPERIMENTS,
     Experiment,
@@ -55,12 +72,14 @@ from core.tensorboard import TensorBoardWriter
 from core.train import train
 
 __all__ = [
+    "DEVICE_PATTERN",
     "EXPERIMENTS",
     "HELPER_FUNCTIONS",
     "HELPER_PRESETS",
     "METHODS",
     "METRIC_KEYS",
     "PER_HELPER_METRIC_KEYS",
+    "RUN_CONFIG_FILE",
     "VERDICT_FLIP_AT_MOST",
     "VERDICT_KEEP_AT_LEAST",
     "VERDICT_WINDOW_FRACTION",
@@ -95,11 +114,15 @@ __all__ = [
     "TrainConfig",
     "checkpoint_resumable",
     "compile_helper_reward",
+    "config_from_dict",
+    "config_to_dict",
+    "describe_device",
     "describe_env",
     "describe_hyperparameters",
     "evaluate_policy",
     "export_bundle",
     "get_method",
+    "git_commit",
     "helper_metric_key",
     "helper_verdict",
     "is_metric_key",
@@ -108,12 +131,17 @@ __all__ = [
     "load_shaped_reward",
     "make_env",
     "make_train_config",
+    "package_versions",
+    "read_run_config",
     "reproduction_configs",
+    "resolve_device",
     "rollout_policy",
+    "run_provenance",
     "run_reproduction",
     "sample_helper_inputs",
     "seed_agreement",
     "train",
     "validate_helper_reward",
     "write_report",
+    "write_run_config",
 ]

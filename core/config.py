@@ -10,6 +10,7 @@ import ast
 import dataclasses
 import functools
 import inspect
+import re
 import textwrap
 import typing
 from dataclasses import dataclass, field
@@ -104,6 +105,10 @@ class PPOConfig:
             raise ValueError(f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
 
 
+DEVICE_PATTERN = re.compile(r"^(auto|cpu|cuda(:[0-9]{1,3})?)$")
+"""The devices a run may ask for (``core.resolve_device`` turns one into a torch device)."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class HelperSpec:
     """One user helper reward r_h_i: a name and its expression."""
@@ -136,8 +141,9 @@ class TrainConfig:
     """Folder for checkpoints; None saves none."""
     checkpoint_every_steps: int = 0
     """Save a checkpoint every this many env steps (0 = only at the end); needs run_dir."""
-    device: Literal["cpu", "cuda"] = "cpu"
-    """Torch device for the networks."""
+    device: str = "auto"
+    """Torch device for the networks: ``auto`` (a CUDA GPU when torch sees one, else the CPU), ``cpu``,
+    ``cuda`` or ``cuda:N``."""
     torch_threads: int = 1
     """torch.set_num_threads for the run; 1 is fastest for these small networks on few cores."""
 
@@ -149,10 +155,31 @@ class TrainConfig:
             raise ValueError(
                 f"checkpoint_every_steps must be >= 0, got {self.checkpoint_every_steps}"
             )
+        if not DEVICE_PATTERN.match(self.device):
+            raise ValueError(f"device must be auto, cpu, cuda or cuda:N, got {self.device!r}")
         names = [h.name for h in self.helpers]
         duplicates = sorted({n for n in names if names.count(n) > 1})
         if duplicates:
             raise ValueError(f"helper names must be unique, repeated: {', '.join(duplicates)}")
+
+
+def config_to_dict(config: TrainConfig) -> dict[str, Any]:
+    """Every field of ``config``, the method's dataclass included, as JSON-ready values (tuples as lists).
+
+    ``core.config_from_dict`` reads it back; checkpoints, ``config.yaml`` and the run store hold this form.
+    """
+    data = dataclasses.asdict(config)
+    if config.method_config is not None:
+        data["method_config"] = dataclasses.asdict(config.method_config)
+    return _json_ready(data)
+
+
+def _json_ready(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_ready(v) for v in value]
+    return value
 
 
 def _check_positive(config: object, *names: str) -> None:

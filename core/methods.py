@@ -158,6 +158,7 @@ def make_train_config(
     hyperparameters: Mapping[str, Any] | None = None,
     run_dir: str | None = None,
     checkpoint_every_steps: int = 0,
+    device: str = "auto",
 ) -> TrainConfig:
     """Build a TrainConfig from flat hyperparameters, each routed to PPO's or the method's dataclass.
 
@@ -201,4 +202,40 @@ def make_train_config(
         method_config=method_config,
         run_dir=run_dir,
         checkpoint_every_steps=checkpoint_every_steps,
+        device=device,
+    )
+
+
+def config_from_dict(data: Mapping[str, Any]) -> TrainConfig:
+    """The TrainConfig that ``core.config_to_dict`` wrote (from a checkpoint, ``config.yaml`` or the store).
+
+    Lists become tuples again; fields missing from an older file take their defaults, and hyperparameters
+    retired since are dropped.
+
+    Raises:
+        ValueError: unknown method or hyperparameters, or invalid values (core's message).
+    """
+
+    def hyperparameters(group: Mapping[str, Any] | None) -> dict[str, Any]:
+        return {
+            k: tuple(v) if isinstance(v, list) else v
+            for k, v in (group or {}).items()
+            if k not in RETIRED_HYPERPARAMETERS
+        }
+
+    defaults = TrainConfig()
+    return make_train_config(
+        env_id=data["env_id"],
+        method=data["method"],
+        total_steps=data["total_steps"],
+        seed=data.get("seed", defaults.seed),
+        delay=data.get("delay", defaults.delay),
+        helpers=tuple(
+            HelperSpec(name=h["name"], expression=h["expression"]) for h in data.get("helpers", ())
+        ),
+        hyperparameters=hyperparameters(data.get("ppo"))
+        | hyperparameters(data.get("method_config")),
+        run_dir=data.get("run_dir"),
+        checkpoint_every_steps=data.get("checkpoint_every_steps", defaults.checkpoint_every_steps),
+        device=data.get("device", defaults.device),
     )

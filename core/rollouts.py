@@ -6,6 +6,8 @@ its learned weight z_phi (where the method learns one), f_phi, and the total the
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -15,7 +17,7 @@ import mujoco
 import numpy as np
 
 from core.envs.registry import make_env
-from core.rl.checkpoint import load_policy
+from core.rl.checkpoint import Policy, load_policy
 from core.shaped_reward import LearnedReward, config_from_checkpoint
 
 
@@ -94,25 +96,21 @@ def rollout_policy(
             quaternions.append(unwrapped.data.xquat[1:].copy())
         obs_list, next_obs_list, actions, env_actions = [], [], [], []
         rewards, true_rewards, terminated_list, ended_list = [], [], [], []
-        for _ in range(max_steps):
-            action = policy.act(obs[None, :], deterministic=deterministic, rng=rng)[0]
-            env_action = _env_action(env.action_space, action)
-            next_obs, reward, terminated, truncated, info = env.step(env_action)
-            obs_list.append(obs)
-            next_obs_list.append(next_obs)
-            actions.append(action)
-            env_actions.append(np.atleast_1d(np.asarray(env_action, dtype=np.float64)))
-            rewards.append(float(reward))
-            true_rewards.append(float(info.get("true_reward", reward)))
-            terminated_list.append(terminated)
-            ended_list.append(terminated or truncated)
+        for step in play_episode(
+            env, policy, obs, rng=rng, deterministic=deterministic, max_steps=max_steps
+        ):
+            obs_list.append(step.obs)
+            next_obs_list.append(step.next_obs)
+            actions.append(step.action)
+            env_actions.append(np.atleast_1d(np.asarray(step.env_action, dtype=np.float64)))
+            rewards.append(step.reward)
+            true_rewards.append(float(step.info.get("true_reward", step.reward)))
+            terminated_list.append(step.terminated)
+            ended_list.append(step.terminated or step.truncated)
             states.append(_state(unwrapped, is_mujoco))
             if is_mujoco:
                 positions.append(unwrapped.data.xpos[1:].copy())
                 quaternions.append(unwrapped.data.xquat[1:].copy())
-            obs = next_obs
-            if terminated or truncated:
-                break
         body_names = (
             tuple(
                 mujoco.mj_id2name(unwrapped.model, mujoco.mjtObj.mjOBJ_BODY, i) or f"body_{i}"
@@ -155,6 +153,49 @@ def rollout_policy(
         bonus=terms.bonus[:, 0] if terms.bonus is not None else None,
         shaped_reward=terms.shaped[:, 0],
     )
+
+
+@dataclass(frozen=True)
+class EpisodeStep:
+    """One step of :func:`play_episode`: the policy's action, the one the env took, and what it returned."""
+
+    obs: np.ndarray
+    action: np.ndarray
+    env_action: Any
+    next_obs: np.ndarray
+    reward: float
+    terminated: bool
+    truncated: bool
+    info: dict[str, Any]
+
+
+def play_episode(
+    env: gym.Env[Any, Any],
+    policy: Policy,
+    obs: np.ndarray,
+    *,
+    rng: np.random.Generator,
+    deterministic: bool,
+    max_steps: int | None = None,
+) -> Iterator[EpisodeStep]:
+    """Step ``env`` (just reset, at ``obs``) with ``policy`` until the episode ends or ``max_steps`` passed."""
+    for _ in itertools.count() if max_steps is None else range(max_steps):
+        action = policy.act(obs[None, :], deterministic=deterministic, rng=rng)[0]
+        env_action = _env_action(env.action_space, action)
+        next_obs, reward, terminated, truncated, info = env.step(env_action)
+        yield EpisodeStep(
+            obs=obs,
+            action=action,
+            env_action=env_action,
+            next_obs=next_obs,
+            reward=float(reward),
+            terminated=bool(terminated),
+            truncated=bool(truncated),
+            info=dict(info),
+        )
+        obs = next_obs
+        if terminated or truncated:
+            return
 
 
 def _state(unwrapped: Any, is_mujoco: bool) -> np.ndarray:
@@ -202,17 +243,8 @@ def evaluate_policy(
     try:
         for episode in range(episodes):
             obs, _ = env.reset(seed=seed + episode)
-            total, done = 0.0, False
-            while not done:
-                if deterministic:
-                    action, _ = policy.predict(obs, deterministic=True)
-                else:
-                    sampled = policy.act(obs[None], deterministic=False, rng=rng)[0]
-                    action = _env_action(env.action_space, sampled)
-                obs, reward, terminated, truncated, _ = env.step(action)
-                total += float(reward)
-                done = terminated or truncated
-            returns.append(total)
+            steps = play_episode(env, policy, obs, rng=rng, deterministic=deterministic)
+            returns.append(sum(step.reward for step in steps))
     finally:
         env.close()
     return Evaluation(returns=tuple(returns))

@@ -11,6 +11,7 @@ learner (each method's own reward for the others), with r_p, every r_h_i, z_phi_
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -24,7 +25,8 @@ import torch
 from core.config import HelperSpec, TrainConfig
 from core.envs.registry import describe_env, make_env
 from core.envs.variables import EnvDescription
-from core.methods import RETIRED_HYPERPARAMETERS, get_method, make_train_config
+from core.methods import config_from_dict, get_method
+from core.provenance import package_versions
 from core.rewards.expression import HelperInputs, HelperReward, compile_helper_reward
 from core.rl.checkpoint import Policy, load_policy
 from core.rl.rollout import Rollout
@@ -36,23 +38,12 @@ BUNDLE_CHECKPOINT = "shaped_reward.pt"
 
 
 def config_from_checkpoint(payload: dict[str, Any]) -> TrainConfig:
-    """Rebuild the TrainConfig stored in a checkpoint (lists back to tuples)."""
-    data = payload["config"]
-    hyperparameters = {k: tuple(v) if isinstance(v, list) else v for k, v in data["ppo"].items()}
-    method_config = data.get("method_config") or {}
-    hyperparameters |= {
-        k: tuple(v) if isinstance(v, list) else v
-        for k, v in method_config.items()
-        if k not in RETIRED_HYPERPARAMETERS
-    }
-    return make_train_config(
-        env_id=data["env_id"],
-        method=data["method"],
-        total_steps=data["total_steps"],
-        seed=data["seed"],
-        delay=data["delay"],
-        helpers=tuple(HelperSpec(**h) for h in data["helpers"]),
-        hyperparameters=hyperparameters,
+    """The TrainConfig stored in a checkpoint, to score and act on the CPU (no run folder, no checkpoints)."""
+    return dataclasses.replace(
+        config_from_dict(payload["config"]),
+        run_dir=None,
+        checkpoint_every_steps=0,
+        device="cpu",
     )
 
 
@@ -442,17 +433,3 @@ def export_bundle(checkpoint: str | Path, out_dir: str | Path) -> Path:
         "```\n"
     )
     return out
-
-
-def package_versions() -> dict[str, str]:
-    """The versions that produced a file: rewardlab, Python and the packages its numbers depend on."""
-    import platform
-    from importlib import metadata
-
-    versions = {"python": platform.python_version()}
-    for name in ("rewardlab", "torch", "gymnasium", "mujoco", "numpy"):
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = "not installed"
-    return versions

@@ -121,3 +121,69 @@ def test_the_summary_gives_each_helpers_verdict(capsys, tmp_path, monkeypatch):
     out = capsys.readouterr().out
     # A helper that only rescales CartPole's reward keeps its weight exactly.
     assert "helper constant: keep (z +1.00, 95% interval [+1.00, +1.00], 100% confident)" in out
+
+
+def _metric_rows(path):
+    """metrics.csv without the wall-clock columns' values (they differ between two runs)."""
+    import csv
+
+    with open(path, newline="") as handle:
+        return [row for row in csv.DictReader(handle) if not row["key"].startswith("time/")]
+
+
+def test_a_runs_config_yaml_trains_the_same_run_again(tmp_path, capsys):
+    first, second = tmp_path / "first", tmp_path / "second"
+    common = ["--no-record", "--device", "cpu"]
+    code = main(
+        [
+            "train",
+            "--env",
+            "CartPole-v1",
+            "--method",
+            "implicit",
+            "--steps",
+            "256",
+            "--seed",
+            "5",
+            "--num-steps",
+            "64",
+            "--num-minibatches",
+            "2",
+            "--outer-learning-rate",
+            "0.01",
+            "--helper",
+            "upright=-0.1 * (abs(theta) < 0.05)",
+            "--out",
+            str(first),
+            *common,
+        ]
+    )
+    assert code == 0
+    code = main(["train", "--config", str(first / "config.yaml"), "--out", str(second), *common])
+    assert code == 0
+    rows = _metric_rows(first / "metrics.csv")
+    assert len(rows) > 40
+    assert _metric_rows(second / "metrics.csv") == rows
+    again = config_from_args(
+        build_parser().parse_args(["train", "--config", str(second / "config.yaml")])
+    )
+    assert again.ppo.num_steps == 64 and again.method_config.outer_learning_rate == 0.01
+    assert again.helpers[0].name == "upright" and again.seed == 5
+
+
+def test_config_refuses_run_settings_beside_it(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["train", "--config", str(tmp_path / "config.yaml"), "--seed", "2", "--gamma", "0.9"])
+    assert exit_info.value.code == 2
+    assert "sets the whole run; drop --seed, --gamma" in capsys.readouterr().err
+
+
+def test_a_missing_gpu_is_a_usage_error_before_anything_trains(tmp_path, capsys, monkeypatch):
+    import torch
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["train", "--device", "cuda", "--no-record", "--out", str(tmp_path / "run")])
+    assert exit_info.value.code == 2
+    assert "sees no CUDA GPU" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()

@@ -89,6 +89,8 @@ def create_run(
     config: Mapping[str, Any],
     tags: Sequence[str],
     notes: str,
+    resolved_config: Mapping[str, Any] | None = None,
+    provenance: Mapping[str, Any] | None = None,
     status: Literal["queued", "running"] = "queued",
     source: Literal["api", "cli"] = "api",
     worker_pid: int | None = None,
@@ -110,6 +112,8 @@ def create_run(
         seed=seed,
         delay=delay,
         config=dict(config),
+        resolved_config=None if resolved_config is None else dict(resolved_config),
+        provenance=None if provenance is None else dict(provenance),
         notes=notes,
         created_at=now,
         started_at=now if status == "running" else None,
@@ -447,6 +451,16 @@ def claim_run(*, session: Session, run_id: int, runner_pid: int, host: str, run_
             "owns_run_dir": True,
             "error": None,
         },
+    )
+
+
+def set_provenance(*, session: Session, run_id: int, provenance: Mapping[str, Any]) -> None:
+    """Record what trains the run (``core.run_provenance``): its worker sets it when training starts."""
+    session.execute(
+        update(Run)
+        .where(Run.id == run_id)
+        .values(provenance=dict(provenance))
+        .execution_options(synchronize_session=False)
     )
 
 

@@ -91,6 +91,11 @@ class Run(Base):
     delay: Mapped[int] = mapped_column(Integer, default=0)
     config: Mapped[dict[str, Any]] = mapped_column(default=dict)
     """The flat hyperparameters as submitted (only those that differ from the defaults)."""
+    resolved_config: Mapped[dict[str, Any] | None] = mapped_column(default=None)
+    """Every setting the run trains with (``core.config_to_dict``), built once when it was accepted; the
+    worker trains exactly this. None for runs stored before RewardLab kept it."""
+    provenance: Mapped[dict[str, Any] | None] = mapped_column(default=None)
+    """What trained it (``core.run_provenance``): versions, git commit, device; set when training starts."""
     notes: Mapped[str] = mapped_column(Text, default="")
     created_at: Mapped[dt.datetime] = mapped_column(default=utc_now, index=True)
     started_at: Mapped[dt.datetime | None] = mapped_column(default=None)

@@ -6,6 +6,7 @@ cancelled from the service. If the process dies, the service's sweep marks the r
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 from sqlalchemy import Engine
@@ -53,6 +54,8 @@ class ForegroundRun:
                     seed=config.seed,
                     delay=config.delay,
                     config=crud.config_as_json(config),
+                    resolved_config=core.config_to_dict(dataclasses.replace(config, run_dir=None)),
+                    provenance=core.run_provenance(core.resolve_device(config.device)),
                     tags=tags if tags is not None else ["cli"],
                     notes=notes,
                     status="running",

@@ -15,9 +15,10 @@ from pathlib import Path
 
 from sqlalchemy.orm import Session
 
+import core
 from app.db import crud
 from app.db.engine import make_engine
-from app.run_config import build_train_config, checkpoint_interval
+from app.run_config import stored_train_config
 from app.worker.recording import Heartbeat, RunRecorder, describe_exception, train_and_record
 from app.worker.recovery import this_host
 
@@ -74,21 +75,26 @@ def run_job(
             run = crud.read_run(session=session, run_id=run_id)
             if run is None or run.status != "running":
                 return
-            fields = crud.train_config_fields(run)
+            resolved_config, request = run.resolved_config, crud.train_config_fields(run)
             resume_from = run.resume_checkpoint
         try:
-            config = build_train_config(
-                **fields,
+            config = stored_train_config(
+                resolved_config=resolved_config,
+                request=request,
                 run_dir=str(Path(runs_dir) / str(run_id)),
-                checkpoint_every_steps=checkpoint_interval(fields["total_steps"]),
             )
+            # Here, not in the API: this process is the one that trains (on a Ray node, with its GPU).
+            provenance = core.run_provenance(core.resolve_device(config.device))
         except (
             Exception
-        ) as error:  # validated at submission; a stored row from an older version may not be
+        ) as error:  # validated at submission; a stored row from an older version, or a device this
+            # worker lacks (a Ray node without the GPU asked for), may not be
             RunRecorder(engine=engine, run_id=run_id).mark(
                 "failed", error=describe_exception(error)
             )
             return
+        with Session(engine) as session, session.begin():
+            crud.set_provenance(session=session, run_id=run_id, provenance=provenance)
         heartbeat.start()
         train_and_record(engine=engine, run_id=run_id, config=config, resume_from=resume_from)
     finally:

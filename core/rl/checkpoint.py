@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import pickle
 from pathlib import Path
 from typing import Any
@@ -10,7 +9,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from core.config import TrainConfig
+from core.config import TrainConfig, config_to_dict
 from core.envs.registry import describe_env
 from core.rl.networks import ActorCritic
 from core.rl.normalization import ObservationNormalizer
@@ -36,7 +35,7 @@ def save_checkpoint(
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "format": CHECKPOINT_FORMAT,
-        "config": _config_to_dict(config),
+        "config": config_to_dict(config),
         "env_steps": env_steps,
         "agent": {
             "state_dict": agent.state_dict(),
@@ -94,7 +93,7 @@ def load_training_state(path: str | Path, config: TrainConfig) -> dict[str, Any]
     if state is None:
         raise ValueError(f"{path}: the checkpoint holds no training state to resume from")
     saved = {k: v for k, v in payload["config"].items() if k not in RESUME_CONFIG_IGNORED}
-    wanted = {k: v for k, v in _config_to_dict(config).items() if k not in RESUME_CONFIG_IGNORED}
+    wanted = {k: v for k, v in config_to_dict(config).items() if k not in RESUME_CONFIG_IGNORED}
     differ = sorted(
         k for k in saved.keys() | wanted.keys() if _plain(saved.get(k)) != _plain(wanted.get(k))
     )
@@ -125,13 +124,6 @@ def _plain(value: Any) -> Any:
     if isinstance(value, list | tuple):
         return [_plain(v) for v in value]
     return value
-
-
-def _config_to_dict(config: TrainConfig) -> dict[str, Any]:
-    data = dataclasses.asdict(config)
-    if config.method_config is not None:
-        data["method_config"] = dataclasses.asdict(config.method_config)
-    return data
 
 
 class Policy:

@@ -16,9 +16,11 @@ import numpy as np
 import torch
 
 from core.config import TrainConfig
+from core.device import resolve_device
 from core.envs.registry import describe_env, make_env
 from core.envs.variables import EnvDescription
 from core.events import CheckpointSaved, Event, Metrics, RunFinished, helper_metric_key
+from core.provenance import run_provenance, write_run_config
 from core.rewards.expression import HelperInputs, HelperReward, compile_helper_reward
 from core.rl.checkpoint import load_training_state, save_checkpoint
 from core.rl.networks import ActorCritic
@@ -54,7 +56,9 @@ def train_with_transform(
     resumed = None if resume_from is None else load_training_state(resume_from, config)
     torch.set_num_threads(config.torch_threads)
     torch.manual_seed(config.seed)
-    device = torch.device(config.device)
+    device = resolve_device(config.device)
+    if config.run_dir is not None:
+        write_run_config(config.run_dir, config, run_provenance(device))
     rng = np.random.default_rng(config.seed)
     helper_rng = np.random.default_rng([config.seed, 1])
     shuffle_generator = torch.Generator().manual_seed(config.seed)

@@ -329,6 +329,7 @@ class RunPage {
     this.labelStatus = h("span", { class: "muted small", role: "status" });
     this.detailsHost = h("dl", { class: "details-list" });
     this.configHost = h("div", { class: "config-table-host" });
+    this.provenanceHost = h("p", { class: "muted small provenance", "data-testid": "provenance" });
 
     setChildren(
       this.root,
@@ -368,7 +369,7 @@ class RunPage {
         "div",
         { class: "run-info-grid" },
         h("section", { class: "card" }, h("h2", { class: "card-title" }, "Helpers"), this.helpersBlock()),
-        h("section", { class: "card" }, h("h2", { class: "card-title" }, "Configuration"), this.configHost),
+        h("section", { class: "card" }, h("h2", { class: "card-title" }, "Configuration"), this.configHost, this.provenanceHost),
         h(
           "section",
           { class: "card" },
@@ -390,6 +391,18 @@ class RunPage {
     this.renderStatus();
   }
 
+  /** What trained the run (its worker records it at the start): device, versions, git commit. */
+  renderProvenance() {
+    const p = this.run.provenance;
+    if (!p) {
+      setChildren(this.provenanceHost, this.run.resolved_config ? "Trained by: not started yet." : "");
+      return;
+    }
+    const versions = ["rewardlab", "torch", "gymnasium", "mujoco"].map((name) => `${name} ${p.versions[name] ?? "?"}`);
+    const commit = p.git_commit ? `commit ${p.git_commit.slice(0, 10)}${p.git_commit.endsWith("+dirty") ? " (with uncommitted changes)" : ""}` : "no git commit (installed package)";
+    setChildren(this.provenanceHost, `Trained on ${p.device} by ${versions.join(", ")}, Python ${p.versions.python}; ${commit}.`);
+  }
+
   helpersBlock() {
     if (!this.run.helpers.length) return h("p", { class: "muted" }, "No helper rewards: the agent trains on the primary reward.");
     return h(
@@ -405,6 +418,7 @@ class RunPage {
       ["total_steps", run.total_steps, null],
       ["seed", run.seed, null],
       ["delay", run.delay, null],
+      ...(run.resolved_config ? [["device", run.resolved_config.device, null]] : []),
     ];
     const names = new Set([...Object.keys(this.defaults), ...Object.keys(run.config)]);
     const changed = [];
@@ -436,6 +450,7 @@ class RunPage {
 
   renderStatus() {
     const run = this.run;
+    this.renderProvenance();
     setChildren(this.badgeHost, statusBadge(run.status));
     setChildren(this.progressHost, progressBar(run));
     this.cancelButton.disabled = !ACTIVE.has(run.status) || run.cancel_requested;

@@ -517,3 +517,69 @@ def test_ids_cursors_and_offsets_beyond_the_store_are_refused_by_the_schema_neve
     assert (
         client.get(f"/api/runs/{2**31 - 1}").status_code == 404
     )  # the largest id is only not found
+
+
+def test_a_run_stores_its_whole_resolved_config_built_once_from_the_request(client):
+    import dataclasses
+
+    run = client.post(
+        "/api/runs", json=run_body(method="implicit", config={**TINY, "outer_learning_rate": 0.01})
+    ).json()
+    resolved = run["resolved_config"]
+    assert resolved["method"] == "implicit" and resolved["env_id"] == "CartPole-v1"
+    assert (resolved["total_steps"], resolved["seed"], resolved["delay"]) == (256, 3, 0)
+    assert resolved["device"] == "auto"
+    assert resolved["helpers"] == run["helpers"]
+    # Every hyperparameter, the changed ones at their values and the others at their defaults.
+    assert set(resolved["ppo"]) == {f.name for f in dataclasses.fields(core.PPOConfig)}
+    assert resolved["ppo"]["num_steps"] == 64 and resolved["ppo"]["gamma"] == core.PPOConfig().gamma
+    method_config = resolved["method_config"]
+    assert set(method_config) == {
+        f.name for f in dataclasses.fields(core.get_method("implicit").config_cls)
+    }
+    assert method_config["outer_learning_rate"] == 0.01
+    # ``config`` still holds only what the request changed; the run has not started: no provenance yet.
+    assert run["config"] == {**TINY, "outer_learning_rate": 0.01}
+    assert run["provenance"] is None
+    # It is exactly the TrainConfig that validation built.
+    expected = core.make_train_config(
+        env_id="CartPole-v1",
+        method="implicit",
+        total_steps=256,
+        seed=3,
+        helpers=(core.HelperSpec(name="upright", expression="-0.1 * (abs(theta) < 0.05)"),),
+        hyperparameters={**TINY, "outer_learning_rate": 0.01},
+    )
+    assert core.config_from_dict(resolved) == expected
+
+
+def test_the_resolved_config_is_typed_by_method_in_the_openapi(client):
+    schema = client.get("/openapi.json").json()
+    union = schema["components"]["schemas"]["RunPublic"]["properties"]["resolved_config"]
+    variants = union["anyOf"][0]
+    assert variants["discriminator"]["propertyName"] == "method"
+    assert set(variants["discriminator"]["mapping"]) == set(core.METHODS)
+
+
+@pytest.mark.parametrize("device", ["gpu", "cuda:x", "CUDA"])
+def test_a_malformed_device_gets_422_on_the_device_field(client, fake_runner, device):
+    response = client.post("/api/runs", json=run_body(device=device))
+    assert response.status_code == 422
+    assert response.json()["detail"][0]["loc"] == ["body", "device"]
+    assert fake_runner.started == []
+
+
+def test_a_gpu_this_machine_lacks_gets_422_saying_so_and_nothing_is_stored(
+    client, fake_runner, session_factory, monkeypatch
+):
+    import torch
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    response = client.post("/api/runs", json=run_body(device="cuda:0"))
+    assert response.status_code == 422
+    (item,) = response.json()["detail"]
+    assert item["loc"] == ["body", "device"] and item["type"] == "unavailable_device"
+    assert "sees no CUDA GPU" in item["msg"]
+    assert count_rows(session_factory, Run) == 0 and fake_runner.started == []
+    accepted = client.post("/api/runs", json=run_body(device="cpu"))
+    assert accepted.status_code == 201 and accepted.json()["resolved_config"]["device"] == "cpu"

@@ -223,3 +223,31 @@ def test_deleting_a_run_of_a_sweep_leaves_the_sweep(client):
     after = client.get(f"/api/sweeps/{sweep['id']}").json()
     assert after["run_ids"] == sweep["run_ids"][1:]
     assert after["status_counts"] == {"queued": 1}
+
+
+def test_every_run_of_a_sweep_stores_its_own_whole_config_and_the_sweeps_device(client):
+    import core
+
+    created = client.post("/api/sweeps", json=sweep_body(device="cpu")).json()
+    runs = client.get("/api/runs", params={"sweep": created["id"], "sort": "id"}).json()["data"]
+    for run in runs:
+        resolved = run["resolved_config"]
+        # The seed (an axis that validation shares across runs) and every other axis are the run's own.
+        assert resolved["seed"] == run["seed"] and resolved["method"] == run["method"]
+        assert resolved["helpers"] == run["helpers"] and resolved["device"] == "cpu"
+        assert resolved["ppo"]["num_steps"] == 128
+        if run["method"] == "implicit":
+            assert resolved["method_config"]["solver"] == run["sweep_point"]["solver"]
+        expected = core.make_train_config(
+            env_id="CartPole-v1",
+            method=run["method"],
+            total_steps=2048,
+            seed=run["seed"],
+            helpers=tuple(core.HelperSpec(**h) for h in run["helpers"]),
+            hyperparameters=run["config"],
+            device="cpu",
+        )
+        assert core.config_from_dict(resolved) == expected
+    assert sorted({r["seed"] for r in runs}) == [1, 2]
+    refused = client.post("/api/sweeps", json=sweep_body(device="tpu"))
+    assert refused.status_code == 422 and refused.json()["detail"][0]["loc"] == ["body", "device"]

@@ -3,11 +3,13 @@
 Each spawned worker imports torch (about 1.5 s), so these tests keep runs tiny and overlap them.
 """
 
+import dataclasses
 import os
 import signal
 import time
 
 import pytest
+import torch
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
@@ -158,6 +160,28 @@ def test_a_run_trains_in_a_worker_to_finished_with_the_metrics_core_yields(batch
     assert set(stored) == set(expected)
     assert [tuple(e) for e in stored_episodes] == expected_episodes
     assert (batch["root"] / "runs" / str(run["id"]) / "checkpoints").is_dir()
+
+
+def test_a_finished_run_says_what_trained_it_and_its_folder_holds_the_config_to_train_it_again(
+    batch,
+):
+    run = batch["runs"]["harmful"]
+    provenance = run["provenance"]
+    assert provenance["versions"]["torch"] == torch.__version__
+    assert provenance["versions"]["rewardlab"] and provenance["versions"]["gymnasium"]
+    assert provenance["git_commit"] == core.git_commit()
+    assert provenance["device"] == core.describe_device(core.resolve_device("auto"))
+    data, file_provenance = core.read_run_config(
+        batch["root"] / "runs" / str(run["id"]) / core.RUN_CONFIG_FILE
+    )
+    assert file_provenance == provenance
+    # The folder's config is the stored one, with the folder and cadence the worker trained it with.
+    stored = core.config_from_dict(run["resolved_config"])
+    trained = core.config_from_dict(data)
+    assert trained == dataclasses.replace(
+        stored, run_dir=trained.run_dir, checkpoint_every_steps=trained.checkpoint_every_steps
+    )
+    assert trained.run_dir == str(batch["root"] / "runs" / str(run["id"]))
 
 
 def test_several_workers_write_at_once_and_every_metric_is_stored(batch, tmp_path):

@@ -36,6 +36,28 @@ def implicit_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return sorted((run_dir / "checkpoints").glob("step_*.pt"))[-1]
 
 
+def assert_logged_rewards_are_the_learners(checkpoint, rows) -> None:
+    """Each logged step ``(obs, action, next_obs, terminated, ended, episode_step, reward)`` got the reward
+    the training code's batch path computes for it: r_phi with the checkpoint's z_phi, f_phi and normaliser."""
+    reward = LearnedReward(checkpoint)
+
+    def column(index: int) -> np.ndarray:
+        return np.array([row[index] for row in rows])[:, None]
+
+    batch = reward.transitions(
+        obs=column(0),
+        env_actions=np.array([[row[1]] for row in rows], dtype=np.float64)[:, None],
+        policy_actions=column(1),
+        next_obs=column(2),
+        rewards=np.ones((len(rows), 1)),
+        terminated=column(3),
+        ended=column(4),
+        episode_step=column(5),
+    )
+    expected = reward.terms(batch, np.random.default_rng(0)).shaped[:, 0]
+    np.testing.assert_allclose([row[6] for row in rows], expected, rtol=1e-6, atol=1e-7)
+
+
 def test_the_wrapper_replays_the_rollouts_reward_term_by_term(implicit_checkpoint: Path) -> None:
     # rollout_policy computes the reward the run trained on, in one batch; the wrapper computes it step by
     # step from whatever actions it is given. Same episode, same numbers.
@@ -107,19 +129,7 @@ def test_the_vector_wrapper_matches_a_batch_computation_and_skips_autoreset_step
         resetting = ended
         obs = next_obs
     assert autoreset_rewards and all(r == 0.0 for r in autoreset_rewards)
-    reward = LearnedReward(implicit_checkpoint)
-    batch = reward.transitions(
-        obs=np.array([s[0] for s in seen])[:, None],
-        env_actions=np.array([[s[1]] for s in seen], dtype=np.float64)[:, None],
-        policy_actions=np.array([s[1] for s in seen])[:, None],
-        next_obs=np.array([s[2] for s in seen])[:, None],
-        rewards=np.ones((len(seen), 1)),
-        terminated=np.array([s[3] for s in seen])[:, None],
-        ended=np.array([s[4] for s in seen])[:, None],
-        episode_step=np.array([s[5] for s in seen])[:, None],
-    )
-    expected = reward.terms(batch, np.random.default_rng(0)).shaped[:, 0]
-    np.testing.assert_allclose([s[6] for s in seen], expected, rtol=1e-6, atol=1e-7)
+    assert_logged_rewards_are_the_learners(implicit_checkpoint, seen)
 
 
 def test_stable_baselines3_trains_on_the_learned_reward_and_gets_the_logged_reward(
@@ -165,20 +175,7 @@ def test_stable_baselines3_trains_on_the_learned_reward_and_gets_the_logged_rewa
     assert len(log.rows) >= 1024
     # The same transitions through the training code's batch path: the reward SB3 was given is the one
     # the run's learner computes (r_phi with the checkpoint's z_phi, f_phi and normaliser).
-    reward = LearnedReward(implicit_checkpoint)
-    rows = log.rows
-    batch = reward.transitions(
-        obs=np.array([r[0] for r in rows])[:, None],
-        env_actions=np.array([[r[1]] for r in rows], dtype=np.float64)[:, None],
-        policy_actions=np.array([r[1] for r in rows])[:, None],
-        next_obs=np.array([r[2] for r in rows])[:, None],
-        rewards=np.ones((len(rows), 1)),
-        terminated=np.array([r[3] for r in rows])[:, None],
-        ended=np.array([r[4] for r in rows])[:, None],
-        episode_step=np.array([r[5] for r in rows])[:, None],
-    )
-    expected = reward.terms(batch, np.random.default_rng(0)).shaped[:, 0]
-    np.testing.assert_allclose([r[6] for r in rows], expected, rtol=1e-6, atol=1e-7)
+    assert_logged_rewards_are_the_learners(implicit_checkpoint, log.rows)
 
 
 def test_the_helper_wrapper_adds_the_weighted_expressions_to_the_env_reward() -> None:

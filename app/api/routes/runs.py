@@ -89,6 +89,8 @@ def run_public(run: Run) -> RunPublic:
         sweep_id=run.sweep_id,
         sweep_point=run.sweep_point,
         resumes=run.resumes or 0,
+        resolved_config=run.resolved_config,  # type: ignore[arg-type]
+        provenance=run.provenance,  # type: ignore[arg-type]
     )
 
 
@@ -107,11 +109,16 @@ def run_public(run: Run) -> RunPublic:
     },
 )
 def create_run(
-    run_in: RunCreate, session: SessionDep, runner: RunnerDep, response: Response
+    run_in: RunCreate,
+    session: SessionDep,
+    runner: RunnerDep,
+    settings: SettingsDep,
+    response: Response,
 ) -> RunPublic:
-    """Queue a run. It is validated completely first (env, method, helpers, hyperparameters, ranges)."""
+    """Queue a run. It is validated completely first (env, method, helpers, hyperparameters, ranges,
+    device), and its whole config (``resolved_config``: every hyperparameter) is built once and stored."""
     try:
-        config = validate_run_request(
+        accepted = validate_run_request(
             env=run_in.env,
             method=run_in.method,
             helpers=[(h.name, h.expression) for h in run_in.helpers],
@@ -119,6 +126,8 @@ def create_run(
             seed=run_in.seed,
             delay=run_in.delay,
             config=run_in.config,
+            device=run_in.device,
+            check_device=settings.backend == "local",
         )
     except RunValidationError as error:
         raise HTTPException(
@@ -133,7 +142,8 @@ def create_run(
             total_steps=run_in.total_steps,
             seed=run_in.seed,
             delay=run_in.delay,
-            config=config,
+            config=accepted.config,
+            resolved_config=accepted.resolved_config,
             tags=run_in.tags,
             notes=run_in.notes,
         )

@@ -7,7 +7,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, HTTPException, Query, Response, status
 from sqlalchemy.orm import Session
 
-from app.api.deps import Offset, ReadSessionDep, RunnerDep, SessionDep, SweepId
+from app.api.deps import Offset, ReadSessionDep, RunnerDep, SessionDep, SettingsDep, SweepId
 from app.api.openapi import created_response
 from app.db import crud
 from app.db.models import Sweep
@@ -62,7 +62,11 @@ def _sweep_or_404(session: Session, sweep_id: int) -> Sweep:
     },
 )
 def create_sweep(
-    sweep_in: SweepCreate, session: SessionDep, runner: RunnerDep, response: Response
+    sweep_in: SweepCreate,
+    session: SessionDep,
+    runner: RunnerDep,
+    settings: SettingsDep,
+    response: Response,
 ) -> SweepPublic:
     """Queue every run of the grid (validated completely first), tagged ``sweep:<id>`` and ``<axis>=<value>``.
 
@@ -70,7 +74,7 @@ def create_sweep(
     locally; as the cluster has room on Ray), and each can be read, cancelled or deleted on its own.
     """
     try:
-        plan = plan_sweep(sweep_in)
+        plan = plan_sweep(sweep_in, check_device=settings.backend == "local")
     except RunValidationError as error:
         raise HTTPException(
             status_code=status.HTTP_422_UNPROCESSABLE_CONTENT, detail=error.errors
@@ -93,6 +97,7 @@ def create_sweep(
                 seed=planned.seed,
                 delay=planned.delay,
                 config=planned.config,
+                resolved_config=planned.resolved_config,
                 tags=run_tags(sweep_id=sweep.id, base_tags=sweep_in.tags, point=planned.point),
                 notes=sweep_in.notes,
                 sweep_id=sweep.id,
