@@ -64,12 +64,13 @@ def helper_reward_error_item(
 
 def describe_env_or_error(env_id: str) -> core.EnvDescription | str:
     """The env's description, or a message saying why it cannot be used."""
+    if env_id not in core.registered_env_ids():
+        return core.unknown_env_message(env_id)  # with its "did you mean", and the listed ids once
     try:
         return core.describe_env(env_id)
-    except (
-        Exception
-    ) as error:  # unknown id, missing optional dependency, unsupported spaces: all the user's 422
-        return f"environment {env_id!r} cannot be used ({error}); listed: {', '.join(core.list_env_ids())}"
+    except Exception as error:
+        # (gymnasium raises many kinds) is the user's 422, with the reason
+        return f"environment {env_id!r} cannot be used: {error}"
 
 
 def valid_hyperparameter_names(method: str) -> list[str]:

@@ -105,6 +105,16 @@ class EnvsPublic(BaseModel):
     count: int
 
 
+class EnvIdsPublic(BaseModel):
+    """Every environment id registered with Gymnasium here; ``GET /api/envs/{id}`` describes one."""
+
+    data: list[str]
+    """RewardLab's listed environments first, then every other registered id (sorted)."""
+    listed: list[str]
+    """The environments RewardLab lists and tests (``GET /api/envs`` describes them)."""
+    count: int
+
+
 class HelperFunctionPublic(BaseModel):
     name: str
     signature: str

@@ -13,7 +13,14 @@ from core.config import (
     describe_hyperparameters,
 )
 from core.device import describe_device, resolve_device
-from core.envs.registry import describe_env, list_env_ids, make_env
+from core.envs.registry import (
+    describe_env,
+    list_env_ids,
+    make_env,
+    registered_env_ids,
+    suggest_env_ids,
+    unknown_env_message,
+)
 from core.envs.variables import EnvDescription
 from core.events import (
     METRIC_KEYS,
@@ -133,6 +140,7 @@ __all__ = [
     "make_train_config",
     "package_versions",
     "read_run_config",
+    "registered_env_ids",
     "reproduction_configs",
     "resolve_device",
     "rollout_policy",
@@ -140,7 +148,9 @@ __all__ = [
     "run_reproduction",
     "sample_helper_inputs",
     "seed_agreement",
+    "suggest_env_ids",
     "train",
+    "unknown_env_message",
     "validate_helper_reward",
     "write_report",
     "write_run_config",

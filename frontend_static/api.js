@@ -102,6 +102,16 @@ export function listEnvs(options) {
   return request("GET", "/api/envs", options);
 }
 
+/** GET /api/envs/registered -> {"data": [every registered id, the listed first], "listed": [...], "count"} */
+export function listRegisteredEnvIds(options) {
+  return request("GET", "/api/envs/registered", options);
+}
+
+/** GET /api/envs/{id}: any registered env, described (404 with a "did you mean", or 422 saying why it cannot be used). */
+export function getEnv(envId, options) {
+  return request("GET", `/api/envs/${encodeURIComponent(envId)}`, options);
+}
+
 /**
  * GET /api/envs/{id}/samples: real transitions of the env under random actions, for the helper preview.
  * Not in the service yet (requested): a 404 means the preview cannot run on this server.

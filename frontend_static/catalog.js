@@ -1,6 +1,6 @@
 // What the service offers (environments, methods, presets), fetched once per page load and shared by pages.
 
-import { listEnvs, listMethods, listPresets } from "./api.js";
+import { getEnv, listEnvs, listMethods, listPresets, listRegisteredEnvIds } from "./api.js";
 
 let envsPromise = null;
 let methodsPromise = null;
@@ -17,6 +17,31 @@ function cached(promise, reset) {
 export function getEnvs() {
   envsPromise ??= cached(listEnvs().then((r) => r.data), () => (envsPromise = null));
   return envsPromise;
+}
+
+let registeredPromise = null;
+const describedEnvs = new Map();
+
+/** Every registered env id, the listed ones first ([] when the server cannot say). */
+export function getRegisteredEnvIds() {
+  registeredPromise ??= listRegisteredEnvIds()
+    .then((r) => r.data)
+    .catch(() => {
+      registeredPromise = null;
+      return [];
+    });
+  return registeredPromise;
+}
+
+/** One env's description, listed or not, fetched once; rejects with the server's reason (404 / 422). */
+export function describeEnv(envId) {
+  if (!describedEnvs.has(envId)) {
+    describedEnvs.set(
+      envId,
+      cached(getEnv(envId), () => describedEnvs.delete(envId)),
+    );
+  }
+  return describedEnvs.get(envId);
 }
 
 /** The methods with their hyperparameters: [{id, description, uses_helpers, hyperparameters}]. */

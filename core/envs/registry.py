@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import functools
 from typing import Any
 
@@ -42,6 +43,41 @@ def list_env_ids() -> tuple[str, ...]:
     return LISTED_ENV_IDS
 
 
+def registered_env_ids() -> tuple[str, ...]:
+    """Every id registered with Gymnasium, the listed ones first (the rest sorted case-insensitively)."""
+    others = sorted((i for i in gym.registry if i not in LISTED_ENV_IDS), key=str.lower)
+    return (*LISTED_ENV_IDS, *others)
+
+
+def suggest_env_ids(env_id: str, limit: int = 3) -> list[str]:
+    """Registered ids close to ``env_id``: a case-insensitive match first, then difflib's closest."""
+    ids = registered_env_ids()
+    lowered = {i.lower(): i for i in ids}
+    if env_id.lower() in lowered:
+        return [lowered[env_id.lower()]]
+    if len(env_id) > 100:  # difflib is quadratic; nobody mistypes 100 characters
+        return []
+    close = difflib.get_close_matches(env_id, ids, n=limit, cutoff=0.6)
+    return close or difflib.get_close_matches(env_id.lower(), list(lowered), n=limit, cutoff=0.6)
+
+
+def unknown_env_message(env_id: str) -> str:
+    """``unknown environment 'cartpole-v1'; did you mean 'CartPole-v1'? ...``: the suggestion, and the ids
+    listed in the UI once."""
+    suggestions = suggest_env_ids(env_id)
+    quoted = [repr(s) for s in suggestions]
+    if not quoted:
+        hint = "."
+    elif len(quoted) == 1:
+        hint = f"; did you mean {quoted[0]}?"
+    else:
+        hint = f"; did you mean {', '.join(quoted[:-1])} or {quoted[-1]}?"
+    return (
+        f"unknown environment {env_id!r}{hint} Any id registered with Gymnasium works; "
+        f"RewardLab lists {', '.join(LISTED_ENV_IDS)}"
+    )
+
+
 def make_env(env_id: str, *, delay: int = 0, **kwargs: Any) -> gym.Env[np.ndarray, Any]:
     """Make one environment: ``gym.make(env_id)``, then the delay wrapper when ``delay > 1``.
 
@@ -49,7 +85,7 @@ def make_env(env_id: str, *, delay: int = 0, **kwargs: Any) -> gym.Env[np.ndarra
         ValueError: the id is not registered with Gymnasium.
     """
     if env_id not in gym.registry:
-        raise ValueError(f"unknown environment {env_id!r}; listed: {', '.join(LISTED_ENV_IDS)}")
+        raise ValueError(unknown_env_message(env_id))
     env = gym.make(env_id, **kwargs)
     if delay > 1:
         env = DelayedReward(env, delay)

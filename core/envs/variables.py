@@ -113,6 +113,33 @@ _WALKER2D = (
     ("foot_left_angle_vel", "angular velocity of the left foot joint (rad/s)"),
 )
 
+_PENDULUM = (
+    ("cos_theta", "cosine of the pendulum angle (1 upright)"),
+    ("sin_theta", "sine of the pendulum angle"),
+    ("theta_dot", "angular velocity of the pendulum (rad/s)"),
+)
+
+_ACROBOT = (
+    ("cos_theta1", "cosine of the first link's angle (1 hanging down)"),
+    ("sin_theta1", "sine of the first link's angle"),
+    ("cos_theta2", "cosine of the second link's angle, relative to the first (1 in line)"),
+    ("sin_theta2", "sine of the second link's angle, relative to the first"),
+    ("theta1_dot", "angular velocity of the first link (rad/s)"),
+    ("theta2_dot", "angular velocity of the second link (rad/s)"),
+)
+
+_MOUNTAIN_CAR = (
+    ("position", "car position along the track (m), goal at 0.5 (0.45 for the discrete car)"),
+    ("velocity", "car velocity (m/s)"),
+)
+
+_INVERTED_PENDULUM = (
+    ("cart_x", "cart position along the rail (m)"),
+    ("pole_angle", "pole angle from upright (rad), episode ends beyond +-0.2"),
+    ("cart_x_vel", "cart velocity (m/s)"),
+    ("pole_angle_vel", "pole angular velocity (rad/s)"),
+)
+
 # Names from each env's documented observation layout (gymnasium's docs, default keyword arguments).
 DOCUMENTED_SCALARS: dict[str, tuple[tuple[str, str], ...]] = {
     "CartPole-v1": _CARTPOLE,
@@ -120,7 +147,23 @@ DOCUMENTED_SCALARS: dict[str, tuple[tuple[str, str], ...]] = {
     "Hopper-v5": _HOPPER,
     "HalfCheetah-v5": _HALF_CHEETAH,
     "Walker2d-v5": _WALKER2D,
+    "Pendulum-v1": _PENDULUM,
+    "Acrobot-v1": _ACROBOT,
+    "MountainCar-v0": _MOUNTAIN_CAR,
+    "MountainCarContinuous-v0": _MOUNTAIN_CAR,
+    "InvertedPendulum-v5": _INVERTED_PENDULUM,
+    "InvertedPendulum-v4": _INVERTED_PENDULUM,
 }
+
+
+def envs_with_variable(name: str) -> list[str]:
+    """The environments whose documented variables include ``name`` (``next_<name>`` counts as ``name``)."""
+    base = name.removeprefix("next_")
+    return [
+        env_id
+        for env_id, scalars in DOCUMENTED_SCALARS.items()
+        if any(scalar_name == base for scalar_name, _ in scalars)
+    ]
 
 
 def describe_spaces(

@@ -70,7 +70,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from core.envs.variables import EnvDescription
+from core.envs.variables import EnvDescription, envs_with_variable
 from core.rewards.array_namespace import NUMPY, Array, ArrayNamespace, namespace_for
 from core.rewards.errors import HelperRewardError
 from core.rewards.source import SourceMap, check_tree_size, parse_source, prescan_source
@@ -338,6 +338,14 @@ class _Compiler:
 
     # -- helpers ---------------------------------------------------------------------------------------------
 
+    def _variables_hint(self) -> str:
+        """``CartPole-v1's variables: x, x_dot, theta, theta_dot (each also next_<name>), obs, action, ...``."""
+        names = [scalar.name for scalar in self._env.scalars]
+        if len(names) > 24:  # a long generic list: its range says it all
+            names = [names[0], names[1], "...", names[-1]]
+        scalars = f"{', '.join(names)} (each also next_<name>), " if names else ""
+        return f"{self._env.env_id}'s variables: {scalars}{', '.join(_RESERVED_VARIABLES)}"
+
     def _error(self, message: str, node: ast.AST) -> HelperRewardError:
         return self._map.error(message, node)
 
@@ -466,7 +474,14 @@ class _Compiler:
                 f"'{name}' is a function; call it, e.g. {HELPER_FUNCTIONS[name].signature}", node
             )
         candidates = [*self._variables, *HELPER_FUNCTIONS]
-        raise self._error(f"unknown name '{_shown(name)}'{_suggestion(name, candidates)}", node)
+        message = f"unknown name '{_shown(name)}'{_suggestion(name, candidates)}"
+        elsewhere = [env_id for env_id in envs_with_variable(name) if env_id != self._env.env_id]
+        if elsewhere:
+            message += (
+                f" ('{name}' is a variable of {', '.join(elsewhere)}, not of {self._env.env_id})"
+            )
+        separator = " " if message.endswith("?") else ". "
+        raise self._error(f"{message}{separator}{self._variables_hint()}", node)
 
     def _unary(self, node: ast.UnaryOp) -> _Compiled:
         if isinstance(node.op, ast.Invert):

@@ -9,7 +9,7 @@ import {
   listHelperFunctions,
   validateHelperReward,
 } from "../api.js";
-import { getEnvs, getMethods, getPresets } from "../catalog.js";
+import { describeEnv, getEnvs, getMethods, getPresets, getRegisteredEnvIds } from "../catalog.js";
 import { drawHistogram } from "../charts.js";
 import { debounce, field, h, setChildren, uid } from "../dom.js";
 import { formatValue } from "../format.js";
@@ -19,17 +19,19 @@ const VALIDATE_DEBOUNCE_MS = 300;
 const PREVIEW_SAMPLES = 256;
 const DEFAULT_HELPER = { name: "upright", expression: "" };
 
-export async function mount(root, { navigate }) {
+export async function mount(root, { navigate, query }) {
   document.title = "New run · RewardLab";
   const [envs, methods, presets] = await Promise.all([getEnvs(), getMethods(), getPresets()]);
-  const page = new NewRunPage(root, { envs, methods, presets, navigate });
+  const page = new NewRunPage(root, { envs, methods, presets, navigate, env: query?.get("env") });
   return () => page.destroy();
 }
 
 class NewRunPage {
-  constructor(root, { envs, methods, presets, navigate }) {
+  constructor(root, { envs, methods, presets, navigate, env }) {
     this.root = root;
     this.envs = envs;
+    this.initialEnv = env || envs[0]?.id || "CartPole-v1";
+    this.envSequence = 0;
     this.methods = methods;
     this.presets = presets;
     this.navigate = navigate;
@@ -47,7 +49,7 @@ class NewRunPage {
   }
 
   get env() {
-    return this.envSelect.value;
+    return this.envSelect.value.trim();
   }
 
   get method() {
@@ -73,8 +75,23 @@ class NewRunPage {
     this.presetSelect.addEventListener("change", () => this.applyPreset(this.presetSelect.value));
     this.presetHint = h("p", { class: "field-hint preset-description" });
 
-    this.envSelect = h("select", { id: "env" }, this.envs.map((e) => h("option", { value: e.id }, e.id)));
+    // Any registered Gymnasium id: the listed environments first in the suggestions, then every other one.
+    this.envOptions = h("datalist", { id: "env-options" }, this.envs.map((e) => h("option", { value: e.id })));
+    this.envSelect = h("input", {
+      id: "env",
+      type: "text",
+      list: "env-options",
+      value: this.initialEnv,
+      autocomplete: "off",
+      spellcheck: "false",
+      "aria-describedby": "env-status",
+    });
+    this.envStatus = h("p", { class: "field-hint", id: "env-status", role: "status" });
     this.envSelect.addEventListener("change", () => this.onEnvChange());
+    getRegisteredEnvIds().then((ids) => {
+      const listed = new Set(this.envs.map((e) => e.id));
+      this.envOptions.append(...ids.filter((id) => !listed.has(id)).map((id) => h("option", { value: id })));
+    });
     this.methodSelect = h(
       "select",
       { id: "method" },
@@ -126,7 +143,7 @@ class NewRunPage {
         h(
           "div",
           { class: "field-row" },
-          field("Environment", this.envSelect),
+          h("div", { class: "field-stack" }, field("Environment", this.envSelect), this.envStatus, this.envOptions),
           field("Method", this.methodSelect),
         ),
         (this.methodHint = h("p", { class: "field-hint method-description" })),
@@ -187,8 +204,25 @@ class NewRunPage {
 
   // --- environment, method, preset ---------------------------------------------------------------------
 
-  onEnvChange() {
-    const env = this.envs.find((e) => e.id === this.env);
+  async onEnvChange() {
+    const id = this.env;
+    const sequence = ++this.envSequence;
+    let env = this.envs.find((e) => e.id === id);
+    this.envStatus.textContent = "";
+    this.envSelect.removeAttribute("aria-invalid");
+    if (!env && id) {
+      try {
+        env = await describeEnv(id);
+      } catch (error) {
+        if (sequence !== this.envSequence || this.destroyed) return;
+        this.envStatus.textContent = error.message || String(error);
+        this.envSelect.setAttribute("aria-invalid", "true");
+        this.renderVariables(null);
+        return;
+      }
+      if (sequence !== this.envSequence || this.destroyed) return;
+      this.envStatus.textContent = "Not one of RewardLab's listed environments: it trains by name, with the variables below.";
+    }
     this.renderVariables(env);
     for (const row of this.rows) row.scheduleValidation(0);
   }

@@ -102,3 +102,38 @@ def test_openapi_docs_and_the_frontend_are_served(client):
     assert "/api/runs" in schema["paths"] and "/api/runs/{run_id}/metrics.csv" in schema["paths"]
     page = client.get("/")
     assert page.status_code == 200 and "<html" in page.text.lower()
+
+
+def test_any_registered_env_is_described_by_id(client):
+    registered = client.get("/api/envs/registered").json()
+    assert registered["listed"] == list(core.list_env_ids())
+    assert registered["data"][: len(registered["listed"])] == registered["listed"]
+    assert {"Pendulum-v1", "Acrobot-v1", "InvertedPendulum-v5", "Ant-v5"} <= set(registered["data"])
+    assert registered["count"] == len(registered["data"]) == len(set(registered["data"]))
+    pendulum = client.get("/api/envs/Pendulum-v1").json()
+    assert pendulum["action_kind"] == "continuous" and pendulum["obs_dim"] == 3
+    assert pendulum["action_low"] == [-2.0] and pendulum["max_episode_steps"] == 200
+    assert client.get("/api/envs/CartPole-v1").json() == next(
+        e for e in client.get("/api/envs").json()["data"] if e["id"] == "CartPole-v1"
+    )
+
+
+def test_an_unknown_env_id_is_a_404_that_suggests_the_close_ones_and_lists_once(client):
+    response = client.get("/api/envs/cartpole-v1")
+    assert response.status_code == 404
+    detail = response.json()["detail"]
+    assert "did you mean 'CartPole-v1'?" in detail
+    assert detail.count("Hopper-v5") == 1
+    refused = client.post(
+        "/api/runs", json={"env": "Hoper-v5", "method": "ppo", "total_steps": 64}
+    ).json()["detail"]
+    (item,) = refused
+    assert item["loc"] == ["body", "env"] and "did you mean 'Hopper-v5'" in item["msg"]
+    assert item["msg"].count("CartPole-v1") == 1
+
+
+def test_a_registered_env_that_cannot_be_used_is_a_422_that_says_why(client):
+    # Ant-v2 needs mujoco-py, which RewardLab does not install.
+    response = client.get("/api/envs/Ant-v2")
+    assert response.status_code == 422
+    assert "cannot be used" in response.json()["detail"]

@@ -1,11 +1,19 @@
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, status
 
 import core
 from app.run_config import describe_env_or_error
-from app.schemas import EnvPublic, EnvSamplesPublic, EnvsPublic, TransitionSample
+from app.schemas import (
+    EnvIdsPublic,
+    EnvPublic,
+    EnvSamplesPublic,
+    EnvsPublic,
+    ErrorMessage,
+    TransitionSample,
+    ValidationErrorBody,
+)
 
 router = APIRouter(prefix="/envs", tags=["envs"])
 
@@ -22,10 +30,46 @@ def read_envs() -> EnvsPublic:
     return EnvsPublic(data=envs, count=len(envs))
 
 
-@router.get(
-    "/{env_id}/samples",
-    responses={status.HTTP_404_NOT_FOUND: {"description": "Unknown or unsupported environment"}},
-)
+_ENV_ERRORS: dict[int | str, dict[str, Any]] = {
+    status.HTTP_404_NOT_FOUND: {
+        "model": ErrorMessage,
+        "description": "No environment has this id (``detail`` suggests close ones).",
+    },
+    status.HTTP_422_UNPROCESSABLE_CONTENT: {
+        "model": ValidationErrorBody,
+        "description": "The id is registered but cannot be used here (``detail``, a message, says why: "
+        "a missing optional dependency, or observation or action spaces RewardLab does not support), or "
+        "a query parameter is out of range (``detail`` lists the items).",
+    },
+}
+
+
+def description_or_error(env_id: str) -> core.EnvDescription:
+    """The env's description; 404 for an unknown id, 422 for one that cannot be used, each saying why."""
+    if env_id not in core.registered_env_ids():
+        raise HTTPException(
+            status_code=status.HTTP_404_NOT_FOUND, detail=core.unknown_env_message(env_id)
+        )
+    description = describe_env_or_error(env_id)
+    if isinstance(description, str):
+        raise HTTPException(status_code=status.HTTP_422_UNPROCESSABLE_CONTENT, detail=description)
+    return description
+
+
+@router.get("/registered")
+def read_registered_env_ids() -> EnvIdsPublic:
+    """Every environment id registered with Gymnasium: any of them can train, by name."""
+    ids = list(core.registered_env_ids())
+    return EnvIdsPublic(data=ids, listed=list(core.list_env_ids()), count=len(ids))
+
+
+@router.get("/{env_id}", responses=_ENV_ERRORS)
+def read_env(env_id: str) -> EnvPublic:
+    """One environment, listed or not: action kind, dimensions, limits and the variables helpers can use."""
+    return EnvPublic.model_validate(description_or_error(env_id).to_dict())
+
+
+@router.get("/{env_id}/samples", responses=_ENV_ERRORS)
 def read_env_samples(
     env_id: str,
     count: Annotated[int, Query(ge=1, le=MAX_SAMPLES, description="Transitions to return.")] = 256,
@@ -38,8 +82,7 @@ def read_env_samples(
     The same batch the service dry-runs helper rewards on: post it to ``/api/helper-rewards/evaluate`` to
     preview an expression's values.
     """
-    if isinstance(describe_env_or_error(env_id), str):
-        raise HTTPException(status_code=status.HTTP_404_NOT_FOUND, detail="Environment not found")
+    description_or_error(env_id)
     batch = core.sample_helper_inputs(env_id, num_steps=count, seed=seed)
     samples = [
         TransitionSample(obs=obs, action=action, next_obs=next_obs, t=t, done=bool(done))

@@ -1,0 +1,51 @@
+"""The form takes any registered Gymnasium id: by link (``#/new?env=...``) or typed, with its variables shown,
+and a mistyped id answered with the close ones, never a silent fallback."""
+
+from __future__ import annotations
+
+import pytest
+from playwright.sync_api import Page, expect
+
+pytestmark = pytest.mark.browser
+
+
+def test_an_unlisted_env_from_a_link_shows_its_own_variables(
+    page: Page, live_server, console
+) -> None:
+    page.goto(live_server.url + "/#/new?env=Pendulum-v1")
+    environment = page.get_by_label("Environment", exact=True)
+    expect(environment).to_have_value("Pendulum-v1")
+    reference = page.get_by_role("complementary", name="Expression reference")
+    expect(reference.get_by_text("Variables of Pendulum-v1")).to_be_visible()
+    for name in ("cos_theta", "sin_theta", "theta_dot"):
+        expect(reference.get_by_role("button", name=name)).to_be_visible()
+    expect(page.locator("#env-status")).to_contain_text(
+        "Not one of RewardLab's listed environments"
+    )
+    # Every registered id is offered, the listed ones first.
+    options = page.locator("#env-options option")
+    expect(options.first).to_have_attribute("value", "CartPole-v1")
+    expect(page.locator('#env-options option[value="Ant-v5"]')).to_have_count(1)
+    # The helper is checked against Pendulum's variables.
+    expression = page.get_by_label("Expression", exact=True)
+    expression.fill("-abs(theta_dot)")
+    expect(page.get_by_role("status").filter(has_text="Valid")).to_be_visible()
+    expression.fill("-abs(x)")
+    expect(page.get_by_text("'x' is a variable of CartPole-v1")).to_be_visible()
+    assert console.errors == []
+
+
+def test_a_mistyped_env_is_answered_with_the_close_ids(page: Page, live_server, console) -> None:
+    console.allowed.append((404, "/api/envs/cartpole-v1"))
+    page.goto(live_server.url + "/#/new")
+    environment = page.get_by_label("Environment", exact=True)
+    expect(environment).to_have_value("CartPole-v1")
+    environment.fill("cartpole-v1")
+    environment.dispatch_event("change")
+    expect(page.locator("#env-status")).to_contain_text("did you mean 'CartPole-v1'?")
+    expect(environment).to_have_attribute("aria-invalid", "true")
+    environment.fill("Acrobot-v1")
+    environment.dispatch_event("change")
+    expect(environment).not_to_have_attribute("aria-invalid", "true")
+    expect(page.get_by_role("button", name="theta2_dot")).to_be_visible()
+    assert console.errors == []
