@@ -25,6 +25,7 @@ from app.worker.foreground import ForegroundRun
 from app.worker.recording import describe_exception
 from core import (
     EXPERIMENTS,
+    HELPER_WARNING_FRACTION,
     METHODS,
     CheckpointSaved,
     HelperSpec,
@@ -117,6 +118,12 @@ def _add_train_parser(commands: Any) -> None:
         default=[],
         metavar="NAME=EXPR",
         help="a helper reward r_h, e.g. upright='-0.1 * (abs(theta) < 0.05)'; repeatable",
+    )
+    train_parser.add_argument(
+        "--strict-helpers",
+        action="store_true",
+        help="fail the run at the first step where a helper is NaN or infinite (by default such values "
+        "become 0 and are counted)",
     )
     train_parser.add_argument(
         "--out", default=None, help="run folder for checkpoints (none saved if omitted)"
@@ -237,6 +244,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         config = dataclasses.replace(
             config_from_dict(data), run_dir=args.out, checkpoint_every_steps=args.checkpoint_every
         )
+        if args.strict_helpers:
+            config = dataclasses.replace(config, strict_helpers=True)
         return config if args.device is None else dataclasses.replace(config, device=args.device)
     return make_train_config(
         env_id="CartPole-v1" if args.env is None else args.env,
@@ -249,6 +258,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         run_dir=args.out,
         checkpoint_every_steps=args.checkpoint_every,
         device="auto" if args.device is None else args.device,
+        strict_helpers=args.strict_helpers,
     )
 
 
@@ -315,8 +325,19 @@ def _run_train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
                 store.close()
             for sink in sinks:
                 sink.close()
-    final = summary.get("rollout/episode_return", float("nan"))
     recorded = f" (run {store.run_id} in {store.database})" if store is not None else ""
+    _print_summary(config, summary, env_steps, weights, recorded)
+    return 0
+
+
+def _print_summary(
+    config: TrainConfig,
+    summary: dict[str, float],
+    env_steps: int,
+    weights: _HelperWeightLog,
+    recorded: str,
+) -> None:
+    final = summary.get("rollout/episode_return", float("nan"))
     print(
         f"finished {config.method} on {config.env_id}: {env_steps} env steps in "
         f"{summary.get('time/elapsed_seconds', 0.0):.1f} s "
@@ -325,7 +346,8 @@ def _run_train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
     )
     for line in weights.verdict_lines(batch_size=config.ppo.batch_size):
         print(line)
-    return 0
+    for line in weights.warning_lines(env_steps=env_steps):
+        print(line, file=sys.stderr)
 
 
 class _HelperWeightLog:
@@ -335,8 +357,11 @@ class _HelperWeightLog:
         self.series: dict[str, tuple[list[float], list[float], list[float]]] = {
             name: ([], [], []) for name in names
         }
+        self.nonfinite = dict.fromkeys(names, 0)
 
     def observe(self, event: Metrics) -> None:
+        for name in self.nonfinite:
+            self.nonfinite[name] += int(event.values.get(f"shaping/helper_nonfinite/{name}", 0))
         for name, (steps, means, stds) in self.series.items():
             mean = event.values.get(f"shaping/helper_weight_mean/{name}")
             if mean is not None:
@@ -356,6 +381,15 @@ class _HelperWeightLog:
                     f"[{low:+.2f}, {high:+.2f}], {verdict.confidence:.0%} confident)"
                 )
         return lines
+
+    def warning_lines(self, *, env_steps: int) -> list[str]:
+        """``warning: helper risky was NaN or infinite on 49% of the steps ...`` per broken helper."""
+        return [
+            f"warning: helper {name} was NaN or infinite on {count / env_steps:.0%} of the steps; "
+            "those values became 0 (--strict-helpers fails such a run instead)"
+            for name, count in self.nonfinite.items()
+            if env_steps and count / env_steps > HELPER_WARNING_FRACTION
+        ]
 
 
 def _settings(**overrides: Any) -> Settings:

@@ -140,6 +140,7 @@ def validate_run_request(
     delay: int,
     config: Mapping[str, Any],
     device: str = "auto",
+    strict_helpers: bool = False,
     check_device: bool = False,
 ) -> AcceptedRun:
     """Check everything about a run that needs core; returns what to store: the normalised hyperparameters
@@ -229,6 +230,7 @@ def validate_run_request(
                 config=normalized,
                 run_dir=None,
                 device=device,
+                strict_helpers=strict_helpers,
             )
         except (ValueError, TypeError) as error:
             errors.append(error_item(["config"], str(error)))
@@ -258,6 +260,7 @@ def build_train_config(
     run_dir: str | None,
     checkpoint_every_steps: int = 0,
     device: str = "auto",
+    strict_helpers: bool = False,
 ) -> core.TrainConfig:
     """The TrainConfig of a run request (the hyperparameters are JSON: lists become the tuples core expects).
 
@@ -275,6 +278,7 @@ def build_train_config(
         run_dir=run_dir,
         checkpoint_every_steps=checkpoint_every_steps,
         device=device,
+        strict_helpers=strict_helpers,
     )
 
 

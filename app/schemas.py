@@ -262,6 +262,11 @@ class RunCreate(BaseModel):
     delay: int = Field(default=0, ge=0, le=MAX_DELAY)
     config: dict[str, Any] = Field(default_factory=dict)
     device: Device = "auto"
+    strict_helpers: bool = Field(
+        default=False,
+        description="Fail the run at the first step where a helper is NaN or infinite (by default such "
+        "values become 0 and are counted).",
+    )
     tags: list[Tag] = Field(default_factory=list, max_length=MAX_TAGS)
     notes: Text = Field(default="", max_length=MAX_NOTES_LENGTH)
 
@@ -299,6 +304,8 @@ class RunSummary(BaseModel):
     elapsed_seconds: float | None = None
     helper_nonfinite: dict[str, int] = Field(default_factory=dict)
     """Per helper: steps whose value was NaN or inf and was replaced by 0, over the whole run."""
+    helper_nonfinite_fraction: dict[str, float] = Field(default_factory=dict)
+    """Per helper: that count as a fraction of the run's env steps so far."""
 
 
 class _ResolvedConfigBase(BaseModel):
@@ -385,6 +392,9 @@ class RunPublic(BaseModel):
     RewardLab kept it); ``config`` holds only what the request changed."""
     provenance: Provenance | None = None
     """Versions, git commit and device of the worker that trained it (null until it starts)."""
+    warnings: list[str] = Field(default_factory=list)
+    """What the designer should know about the run, in words: a helper NaN or infinite on more than 1% of
+    its steps (those values became 0, so the helper is not the one that was written)."""
 
 
 class RunsPublic(BaseModel):
@@ -589,6 +599,7 @@ class SweepCreate(BaseModel):
     delay: int = Field(default=0, ge=0, le=MAX_DELAY)
     config: dict[str, Any] = Field(default_factory=dict)
     device: Device = "auto"
+    strict_helpers: bool = False
     # Each run adds ``sweep:<id>`` and one ``<axis>=<value>`` per axis to these.
     tags: list[Tag] = Field(default_factory=list, max_length=MAX_TAGS - 1 - MAX_SWEEP_AXES)
     notes: Text = Field(default="", max_length=MAX_NOTES_LENGTH)

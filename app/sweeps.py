@@ -174,6 +174,7 @@ def _make_point(spec: SweepCreate, axes: Sequence[Axis], combination: Sequence[i
         "seed": spec.seed,
         "delay": spec.delay,
         "device": spec.device,
+        "strict_helpers": spec.strict_helpers,
     }
     config = dict(spec.config)
     point: dict[str, Any] = {}
@@ -241,6 +242,7 @@ def _validate(point: _Point, *, check_device: bool) -> AcceptedRun:
         delay=fields["delay"],
         config=point.config,
         device=fields["device"],
+        strict_helpers=fields["strict_helpers"],
         check_device=check_device,
     )
 
@@ -287,7 +289,10 @@ def plan_sweep(spec: SweepCreate, *, check_device: bool = False) -> SweepPlan:
                     errors.setdefault(json.dumps(placed, sort_keys=True, default=str), placed)
         accepted = validated[check_key]
         if accepted is not None:
-            fields = {k: v for k, v in point.fields.items() if k != "device"}
+            # Device and strictness live in the resolved config only.
+            fields = {
+                k: v for k, v in point.fields.items() if k not in ("device", "strict_helpers")
+            }
             runs.append(
                 PlannedRun(
                     **fields,

@@ -62,6 +62,7 @@ from core.rewards.expression import (
 from core.rewards.presets import HELPER_PRESETS, HelperPreset
 from core.rewards.validation import sample_helper_inputs, validate_helper_reward
 from core.rl.checkpoint import Policy, checkpoint_resumable, load_policy
+from core.rl.trainer import HELPER_WARNING_FRACTION
 from core.rollouts import Evaluation, PolicyRollout, evaluate_policy, rollout_policy
 from core.shaped_reward import (
     HelperRewardWrapper,
@@ -83,6 +84,7 @@ __all__ = [
     "EXPERIMENTS",
     "HELPER_FUNCTIONS",
     "HELPER_PRESETS",
+    "HELPER_WARNING_FRACTION",
     "METHODS",
     "METRIC_KEYS",
     "PER_HELPER_METRIC_KEYS",

@@ -133,6 +133,9 @@ class TrainConfig:
     """Delayed rewards (paper Sec. 4.3): release the summed primary reward every `delay` steps; 0 or 1 = off."""
     helpers: tuple[HelperSpec, ...] = ()
     """Helper rewards r_h, evaluated on raw (unnormalised) transitions."""
+    strict_helpers: bool = False
+    """Fail the run at the first step where a helper is NaN or infinite, saying which and how often; by
+    default such values become 0 and are counted (``shaping/helper_nonfinite/<name>``)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """The inner PPO learner's hyperparameters."""
     method_config: Any = None

@@ -159,6 +159,7 @@ def make_train_config(
     run_dir: str | None = None,
     checkpoint_every_steps: int = 0,
     device: str = "auto",
+    strict_helpers: bool = False,
 ) -> TrainConfig:
     """Build a TrainConfig from flat hyperparameters, each routed to PPO's or the method's dataclass.
 
@@ -203,6 +204,7 @@ def make_train_config(
         run_dir=run_dir,
         checkpoint_every_steps=checkpoint_every_steps,
         device=device,
+        strict_helpers=strict_helpers,
     )
 
 
@@ -238,4 +240,5 @@ def config_from_dict(data: Mapping[str, Any]) -> TrainConfig:
         run_dir=data.get("run_dir"),
         checkpoint_every_steps=data.get("checkpoint_every_steps", defaults.checkpoint_every_steps),
         device=data.get("device", defaults.device),
+        strict_helpers=data.get("strict_helpers", defaults.strict_helpers),
     )

@@ -36,6 +36,28 @@ SUMMARY_WINDOW = 20
 """Episodes averaged for the run summary's final return."""
 
 
+HELPER_WARNING_FRACTION = 0.01
+"""A helper NaN or infinite on more than this fraction of a run's steps is announced as broken."""
+
+
+def raise_on_nonfinite_helpers(
+    helper_stats: dict[str, float], helper_names: Sequence[str], iteration: int, batch_size: int
+) -> None:
+    """``strict_helpers``: refuse a batch where any helper was NaN or infinite, naming it and how often.
+
+    Raises:
+        ValueError: the first helper with non-finite values in this batch.
+    """
+    for name in helper_names:
+        count = int(helper_stats.get(helper_metric_key("shaping/helper_nonfinite", name), 0))
+        if count:
+            raise ValueError(
+                f"helper {name!r} was NaN or infinite on {count} of {batch_size} steps in iteration "
+                f"{iteration} ({count / batch_size:.0%}); strict_helpers fails the run (without it these "
+                "values become 0 and are counted)"
+            )
+
+
 def num_iterations(config: TrainConfig) -> int:
     """Rollouts needed to reach ``total_steps`` (rounded up to whole rollouts)."""
     return max(1, math.ceil(config.total_steps / config.ppo.batch_size))
@@ -128,6 +150,8 @@ def train_with_transform(
             batch, helper_stats = shaping_batch(
                 rollout, agent, helpers, helper_names, helper_rng, env_description, device
             )
+            if config.strict_helpers:
+                raise_on_nonfinite_helpers(helper_stats, helper_names, iteration, ppo.batch_size)
 
             # 2. Let the method see the fresh batch (the implicit learner's outer step), score it with the
             #    method's reward, then scale it as NormalizeReward would.

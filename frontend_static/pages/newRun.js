@@ -14,6 +14,7 @@ import { drawHistogram } from "../charts.js";
 import { debounce, field, h, setChildren, uid } from "../dom.js";
 import { formatValue } from "../format.js";
 import { histogram } from "../stats.js";
+import { HELPER_WARNING_FRACTION } from "./runs.js";
 
 const VALIDATE_DEBOUNCE_MS = 300;
 const PREVIEW_SAMPLES = 256;
@@ -782,13 +783,23 @@ class HelperRow {
       h("span", {}, formatValue(hist.max)),
     );
     const extra = [];
-    if (result.num_nonfinite) extra.push(`${result.num_nonfinite} non-finite (become 0)`);
+    const brokenFraction = result.num_nonfinite / Math.max(1, values.length);
+    if (result.num_nonfinite && brokenFraction <= HELPER_WARNING_FRACTION) extra.push(`${result.num_nonfinite} non-finite (become 0)`);
     if (result.num_clipped) extra.push(`${result.num_clipped} clipped`);
-    this.previewSummary.textContent =
+    setChildren(
+      this.previewSummary,
       `${count} transitions under random actions: mean ${formatValue(mean)}, ` +
-      `${Math.round((100 * nonZero) / Math.max(1, values.length))}% non-zero` +
-      (extra.length ? `, ${extra.join(", ")}` : "") +
-      ".";
+        `${Math.round((100 * nonZero) / Math.max(1, values.length))}% non-zero` +
+        (extra.length ? `, ${extra.join(", ")}` : "") +
+        ".",
+      brokenFraction > HELPER_WARNING_FRACTION
+        ? h(
+            "span",
+            { class: "preview-warning", role: "alert" },
+            ` ⚠ NaN or infinite on ${Math.round(100 * brokenFraction)}% of these transitions: those values become 0, so the agent would not train on what you wrote.`,
+          )
+        : null,
+    );
     this.preview.dataset.ready = "true";
   }
 

@@ -266,6 +266,7 @@ class RunPage {
     this.rolloutLinks = h("p", { class: "rollout-links muted small", role: "status", hidden: true });
     this.actionError = h("p", { class: "field-error", role: "alert", hidden: true });
     this.errorBox = h("div", { class: "run-error", role: "alert", hidden: true });
+    this.warningBox = h("div", { class: "run-warning", role: "alert", hidden: true, "data-testid": "run-warnings" });
     this.statsHost = h("dl", { class: "stat-strip" });
 
     this.smoothingInput = h("input", { id: "smoothing", type: "range", min: "0", max: "0.99", step: "0.01", value: String(this.smoothing) });
@@ -355,6 +356,7 @@ class RunPage {
       this.actionError,
       this.rolloutLinks,
       this.errorBox,
+      this.warningBox,
       h("section", { class: "card run-overview" }, this.progressHost, this.statsHost),
       h(
         "div",
@@ -457,6 +459,11 @@ class RunPage {
     this.cancelButton.textContent = run.cancel_requested && ACTIVE.has(run.status) ? "Cancelling…" : "Cancel run";
     this.resumeButton.hidden = !((run.status === "interrupted" || run.status === "failed") && run.source === "api");
     this.resumeButton.disabled = false;
+    const warnings = run.warnings || [];
+    this.warningBox.hidden = !warnings.length;
+    if (warnings.length) {
+      setChildren(this.warningBox, h("strong", {}, "Broken helper: "), warnings.length === 1 ? warnings[0] : h("ul", {}, warnings.map((w) => h("li", {}, w))));
+    }
     if (run.error) {
       setChildren(this.errorBox, h("strong", {}, `Run ${run.status}: `), run.error);
       this.errorBox.hidden = false;

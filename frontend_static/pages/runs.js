@@ -29,6 +29,9 @@ export async function mount(root, { navigate, query }) {
   return () => page.destroy();
 }
 
+/** A helper NaN or infinite on more than this fraction of a run's steps is shown as broken (core's threshold). */
+export const HELPER_WARNING_FRACTION = 0.01;
+
 export function statusBadge(status) {
   return h("span", { class: `badge badge-${status}` }, status);
 }
@@ -226,8 +229,14 @@ class RunsPage {
         this.updateSelection();
       },
     });
+    const broken = run.summary.helper_nonfinite_fraction || {};
     const helpers = run.helpers.length
-      ? run.helpers.map((x) => h("code", { class: "helper-chip", title: x.expression }, x.name))
+      ? run.helpers.map((x) => {
+          const fraction = broken[x.name] ?? 0;
+          if (fraction <= HELPER_WARNING_FRACTION) return h("code", { class: "helper-chip", title: x.expression }, x.name);
+          const why = `${x.name} was NaN or infinite on ${Math.round(100 * fraction)}% of the steps (those values became 0)`;
+          return h("code", { class: "helper-chip helper-broken", title: why, "aria-label": `${x.name}: broken, ${why}` }, `⚠ ${x.name}`);
+        })
       : h("span", { class: "muted" }, "none");
     setChildren(
       row,

@@ -218,6 +218,12 @@ def test_helper_nan_is_contained_and_reported(batch):
     stored, _ = batch["metrics"]["nan"]
     _, values = stored["shaping/helper_nonfinite/risky"]
     assert len(values) == 4 and sum(values) == nonfinite
+    # Announced: the fraction of the run's steps, and a warning in words (log of a negative angle: about half).
+    fraction = run["summary"]["helper_nonfinite_fraction"]["risky"]
+    assert fraction == pytest.approx(nonfinite / run["env_steps"]) and 0.2 < fraction < 0.8
+    (warning,) = run["warnings"]
+    assert f"helper 'risky' was NaN or infinite on {fraction:.0%} of the steps" in warning
+    assert batch["runs"]["harmful"]["warnings"] == []
     assert batch["health"] == {"status": "ok"}
 
 

@@ -106,3 +106,23 @@ def test_a_file_that_is_not_a_run_config_is_refused_by_name(tmp_path):
     path.write_text("config: [unclosed\n")
     with pytest.raises(ValueError, match="is not valid YAML"):
         core.read_run_config(path)
+
+
+def test_strict_helpers_fails_the_run_naming_the_helper_and_how_often():
+    config = core.make_train_config(
+        env_id="CartPole-v1",
+        method="naive",
+        total_steps=64,
+        helpers=(core.HelperSpec(name="risky", expression="0.1 * sqrt(x)"),),
+        hyperparameters=TINY,
+        strict_helpers=True,
+    )
+    with pytest.raises(
+        ValueError, match=r"helper 'risky' was NaN or infinite on \d+ of 32 steps in iteration 1"
+    ):
+        list(core.train(config))
+    # Without it the run trains, the NaNs counted.
+    relaxed = dataclasses.replace(config, strict_helpers=False)
+    metrics = [e for e in core.train(relaxed) if isinstance(e, core.Metrics)]
+    assert sum(m.values["shaping/helper_nonfinite/risky"] for m in metrics) > 0
+    assert core.config_from_dict(core.config_to_dict(config)).strict_helpers is True

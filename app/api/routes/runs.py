@@ -61,7 +61,28 @@ _NOT_FOUND_RESPONSE: dict[int | str, dict[str, Any]] = {
 }
 
 
+def helper_nonfinite_fractions(summary: dict[str, Any], env_steps: int) -> dict[str, float]:
+    """Per helper, the fraction of the run's steps where it was NaN or infinite (and became 0)."""
+    counts = summary.get("helper_nonfinite") or {}
+    return (
+        {name: min(1.0, count / env_steps) for name, count in counts.items()} if env_steps else {}
+    )
+
+
+def run_warnings(fractions: dict[str, float], *, active: bool) -> list[str]:
+    """The broken helpers of a run, each in a sentence."""
+    so_far = " so far" if active else ""
+    return [
+        f"helper {name!r} was NaN or infinite on {fraction:.0%} of the steps{so_far}; those values "
+        "became 0, so it is not the reward that was written (strict_helpers fails such a run instead)"
+        for name, fraction in fractions.items()
+        if fraction > core.HELPER_WARNING_FRACTION
+    ]
+
+
 def run_public(run: Run) -> RunPublic:
+    summary = dict(run.summary or {})
+    fractions = helper_nonfinite_fractions(summary, run.env_steps)
     return RunPublic(
         id=run.id,
         status=run.status,  # type: ignore[arg-type]
@@ -85,12 +106,13 @@ def run_public(run: Run) -> RunPublic:
         worker_pid=run.worker_pid if run.status == "running" else None,
         cancel_requested=run.cancel_requested,
         run_dir=run.run_dir,
-        summary=RunSummary.model_validate(run.summary or {}),
+        summary=RunSummary.model_validate({**summary, "helper_nonfinite_fraction": fractions}),
         sweep_id=run.sweep_id,
         sweep_point=run.sweep_point,
         resumes=run.resumes or 0,
         resolved_config=run.resolved_config,  # type: ignore[arg-type]
         provenance=run.provenance,  # type: ignore[arg-type]
+        warnings=run_warnings(fractions, active=run.status in ACTIVE_STATUSES),
     )
 
 
@@ -127,6 +149,7 @@ def create_run(
             delay=run_in.delay,
             config=run_in.config,
             device=run_in.device,
+            strict_helpers=run_in.strict_helpers,
             check_device=settings.backend == "local",
         )
     except RunValidationError as error:
