@@ -50,8 +50,8 @@ def test_cartpole_variables_are_the_documented_ones():
 
 
 def test_unknown_env_ids_get_generic_names_and_unregistered_ones_are_refused():
-    description = describe_env("Pendulum-v1")
-    assert [s.name for s in description.scalars] == ["obs_0", "obs_1", "obs_2"]
+    description = describe_env("Reacher-v5")  # no documented names: one generic name per component
+    assert [s.name for s in description.scalars] == [f"obs_{i}" for i in range(10)]
     with pytest.raises(ValueError, match="unknown environment 'NoSuchEnv-v0'"):
         make_env("NoSuchEnv-v0")
 
