@@ -392,9 +392,26 @@ class RunPublic(BaseModel):
     RewardLab kept it); ``config`` holds only what the request changed."""
     provenance: Provenance | None = None
     """Versions, git commit and device of the worker that trained it (null until it starts)."""
+    planned_steps: int | None = None
+    """The env steps it trains: ``total_steps`` rounded up to whole rollouts (``num_envs * num_steps``)."""
+    eta_seconds: float | None = None
+    """While it runs: the seconds left at its current speed (null before its first iteration)."""
     warnings: list[str] = Field(default_factory=list)
     """What the designer should know about the run, in words: a helper NaN or infinite on more than 1% of
     its steps (those values became 0, so the helper is not the one that was written)."""
+
+
+class RunEstimate(BaseModel):
+    """How long a run would take here, from the speed of this service's earlier finished runs."""
+
+    planned_steps: int
+    """``total_steps`` rounded up to whole rollouts: what it trains."""
+    steps_per_second: float | None
+    """The median speed of the runs it is based on (null when there are none)."""
+    seconds: float | None
+    """The estimated duration (null without a basis)."""
+    basis: str
+    """Which runs the speed comes from, in words."""
 
 
 class RunsPublic(BaseModel):

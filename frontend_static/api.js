@@ -158,6 +158,11 @@ export function createRun(body, options) {
   return request("POST", "/api/runs", { ...options, body });
 }
 
+/** POST /api/runs/estimate (the body of POST /api/runs) -> {planned_steps, steps_per_second, seconds, basis}; stores nothing. */
+export function estimateRun(body, options) {
+  return request("POST", "/api/runs/estimate", { ...options, body });
+}
+
 /** GET /api/runs?status=&env=&method=&tag=&sweep=&limit=&offset=&sort= -> {"data": [RunPublic], "count"} */
 export function listRuns({ status, env, method, tag, sweep, limit = 200, offset = 0, sort = "-created_at", ...options } = {}) {
   return request("GET", "/api/runs", { ...options, params: { status, env, method, tag, sweep, limit, offset, sort } });

@@ -189,6 +189,23 @@ def read_run(*, session: Session, run_id: int) -> Run | None:
     return session.get(Run, run_id) if _possible_id(run_id) else None
 
 
+def recent_speeds(
+    *, session: Session, env: str, method: str | None, limit: int = 20
+) -> list[float]:
+    """Steps per second of the latest finished runs of ``env`` (and ``method``, when given), newest first."""
+    conditions = [Run.status == "finished", Run.env == env]
+    if method is not None:
+        conditions.append(Run.method == method)
+    summaries = session.scalars(
+        select(Run.summary).where(*conditions).order_by(Run.id.desc()).limit(limit)
+    )
+    return [
+        float(summary["steps_per_second"])
+        for summary in summaries
+        if summary and summary.get("steps_per_second")
+    ]
+
+
 def read_runs(
     *,
     session: Session,

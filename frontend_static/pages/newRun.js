@@ -4,6 +4,7 @@
 import {
   ApiError,
   createRun,
+  estimateRun,
   evaluateHelperReward,
   getEnvSamples,
   listHelperFunctions,
@@ -12,7 +13,7 @@ import {
 import { describeEnv, getEnvs, getMethods, getPresets, getRegisteredEnvIds } from "../catalog.js";
 import { drawHistogram } from "../charts.js";
 import { debounce, field, h, setChildren, uid } from "../dom.js";
-import { formatValue } from "../format.js";
+import { formatDuration, formatSteps, formatValue } from "../format.js";
 import { histogram } from "../stats.js";
 import { HELPER_WARNING_FRACTION } from "./runs.js";
 
@@ -47,6 +48,26 @@ class NewRunPage {
     this.onEnvChange();
     this.onMethodChange();
     this.loadFunctions();
+    this.scheduleEstimate();
+  }
+
+  /** How long the run would take here, from this service's earlier runs of the env (nothing is stored). */
+  async updateEstimate() {
+    const sequence = (this.estimateSequence = (this.estimateSequence ?? 0) + 1);
+    let estimate;
+    try {
+      // Helpers change neither the planned steps nor the basis: a half-typed one must not hide the estimate.
+      estimate = await estimateRun({ ...this.body(), helpers: [] });
+    } catch {
+      if (sequence === this.estimateSequence && !this.destroyed) this.estimateHint.textContent = "";
+      return; // an invalid form: its errors show where they are
+    }
+    if (sequence !== this.estimateSequence || this.destroyed) return;
+    const rounded = estimate.planned_steps !== Number(this.stepsInput.value) ? ` It trains ${estimate.planned_steps.toLocaleString("en-US")} steps: whole rollouts.` : "";
+    this.estimateHint.textContent =
+      estimate.seconds === null
+        ? `No estimate yet: ${estimate.basis}.${rounded}`
+        : `About ${formatDuration(estimate.seconds)} here at ${formatSteps(estimate.steps_per_second)} steps/s (${estimate.basis}).${rounded}`;
   }
 
   get env() {
@@ -111,6 +132,9 @@ class NewRunPage {
     );
 
     this.stepsInput = h("input", { id: "total-steps", type: "number", min: "1", step: "1", value: "100000" });
+    this.estimateHint = h("p", { class: "field-hint run-estimate", "data-testid": "run-estimate", "aria-live": "polite" });
+    this.scheduleEstimate = debounce(() => this.updateEstimate(), 400);
+    this.stepsInput.addEventListener("input", () => this.scheduleEstimate());
     this.seedInput = h("input", { id: "seed", type: "number", min: "0", step: "1", value: "1" });
     this.delayInput = h("input", { id: "delay", type: "number", min: "0", step: "1", value: "0" });
     this.tagsInput = h("input", { id: "tags", type: "text", placeholder: "e.g. sweep-1, baseline" });
@@ -173,7 +197,7 @@ class NewRunPage {
         h(
           "div",
           { class: "field-row three" },
-          field("Steps", this.stepsInput, { hint: "Environment steps to train for." }),
+          h("div", { class: "field-stack" }, field("Steps", this.stepsInput, { hint: "Environment steps to train for." }), this.estimateHint),
           field("Seed", this.seedInput, { hint: "Same seed, same run (on CPU)." }),
           field("Delay", this.delayInput, { hint: "Release the primary reward every n steps (0: none; the paper uses 20)." }),
         ),
@@ -226,6 +250,7 @@ class NewRunPage {
     }
     this.renderVariables(env);
     for (const row of this.rows) row.scheduleValidation(0);
+    this.scheduleEstimate?.();
   }
 
   renderVariables(env) {
@@ -305,6 +330,7 @@ class NewRunPage {
   }
 
   onMethodChange() {
+    this.scheduleEstimate?.();
     const method = this.method;
     this.methodHint.textContent = method ? method.description : "";
     const usesHelpers = method ? method.uses_helpers : true;
@@ -552,6 +578,7 @@ class NewRunPage {
 
   destroy() {
     this.destroyed = true;
+    this.scheduleEstimate.cancel();
     for (const row of this.rows) row.destroy();
   }
 }

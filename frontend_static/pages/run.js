@@ -477,6 +477,7 @@ class RunPage {
       stat("Episodes", String(s.episodes ?? 0)),
       stat("Steps/s", s.steps_per_second ? formatSteps(s.steps_per_second) : "–"),
       stat("Elapsed", formatDuration(s.elapsed_seconds)),
+      run.status === "running" ? stat("Left", formatDuration(run.eta_seconds)) : null,
       stat("Iteration", String(run.iteration)),
     );
     const detail = (label, value) => [h("dt", {}, label), h("dd", {}, value)];

@@ -51,7 +51,17 @@ export function progressBar(run) {
       "aria-valuetext": `${formatSteps(run.env_steps)} of ${formatSteps(run.total_steps)} steps`,
     },
     h("div", { class: "progress-track" }, h("div", { class: "progress-fill", style: { width: `${percent}%` } })),
-    h("span", { class: "progress-text" }, `${formatSteps(run.env_steps)} / ${formatSteps(run.total_steps)}`),
+    h(
+      "span",
+      {
+        class: "progress-text",
+        title:
+          run.planned_steps && run.planned_steps !== run.total_steps
+            ? `Training runs whole rollouts: ${formatSteps(run.total_steps)} steps asked for, ${formatSteps(run.planned_steps)} trained.`
+            : null,
+      },
+      `${formatSteps(run.env_steps)} / ${formatSteps(run.total_steps)}`,
+    ),
   );
 }
 

@@ -583,3 +583,39 @@ def test_a_gpu_this_machine_lacks_gets_422_saying_so_and_nothing_is_stored(
     assert count_rows(session_factory, Run) == 0 and fake_runner.started == []
     accepted = client.post("/api/runs", json=run_body(device="cpu"))
     assert accepted.status_code == 201 and accepted.json()["resolved_config"]["device"] == "cpu"
+
+
+def test_a_run_says_what_it_trains_and_how_long_is_left_and_an_estimate_comes_before_it(
+    client, session_factory
+):
+    body = run_body(total_steps=100, config=TINY)  # rollouts of 64 steps: 128 are trained
+    nothing_yet = client.post("/api/runs/estimate", json=body).json()
+    assert nothing_yet == {
+        "planned_steps": 128,
+        "steps_per_second": None,
+        "seconds": None,
+        "basis": "no finished run of CartPole-v1 on this service yet",
+    }
+    assert client.get("/api/runs").json()["count"] == 0  # an estimate stores nothing
+    runs = [client.post("/api/runs", json=body).json() for _ in range(3)]
+    assert runs[0]["planned_steps"] == 128 and runs[0]["eta_seconds"] is None
+    with session_factory() as session, session.begin():
+        for run, (status, speed) in zip(
+            runs, [("finished", 100.0), ("finished", 300.0), ("running", 32.0)], strict=True
+        ):
+            stored = session.get(Run, run["id"])
+            stored.status, stored.env_steps = status, 64
+            stored.summary = {"steps_per_second": speed}
+    running = client.get(f"/api/runs/{runs[2]['id']}").json()
+    assert running["eta_seconds"] == pytest.approx((128 - 64) / 32.0)
+    assert client.get(f"/api/runs/{runs[0]['id']}").json()["eta_seconds"] is None
+    estimate = client.post("/api/runs/estimate", json={**body, "total_steps": 1000}).json()
+    assert estimate["planned_steps"] == 1024 and estimate["steps_per_second"] == 200.0
+    assert estimate["seconds"] == pytest.approx(1024 / 200.0)
+    assert estimate["basis"] == "median of the 2 latest finished runs of CartPole-v1 with naive"
+    other_method = client.post("/api/runs/estimate", json={**body, "method": "ppo"}).json()
+    assert (
+        other_method["basis"] == "median of the 2 latest finished runs of CartPole-v1 (any method)"
+    )
+    refused = client.post("/api/runs/estimate", json={**body, "env": "Nope-v0"})
+    assert refused.status_code == 422 and refused.json()["detail"][0]["loc"] == ["body", "env"]

@@ -59,6 +59,8 @@ EXPECTED_HTTP_ERRORS: tuple[tuple[int, str], ...] = (
     # A refused helper expression is a documented 422 of the validation endpoint; Chromium logs every
     # non-2xx response as a console error, so these and only these are expected.
     (422, "/api/helper-rewards/validate"),
+    # The form asks for a duration estimate as it changes; while the form is invalid that is a 422 too.
+    (422, "/api/runs/estimate"),
 )
 _HTTP_STATUS = re.compile(r"status of (\d{3})")
 

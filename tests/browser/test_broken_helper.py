@@ -42,4 +42,12 @@ def test_a_broken_helper_is_announced_in_the_preview_the_run_page_and_the_runs_l
     screenshot("run-broken-helper")
     page.goto(f"{live_server.url}/#/runs")
     expect(page.locator(".helper-chip.helper-broken")).to_have_text("⚠ left_root")
+    # The finished run is now the basis of the form's duration estimate (for any method of CartPole).
+    page.goto(f"{live_server.url}/#/new")
+    expect(page.get_by_test_id("run-estimate")).to_contain_text(
+        "steps/s (median of the 1 latest finished run of CartPole-v1 (any method))"
+    )
+    expect(page.get_by_test_id("run-estimate")).to_contain_text(
+        "It trains 100,352 steps: whole rollouts."
+    )
     assert console.errors == []

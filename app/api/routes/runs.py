@@ -6,7 +6,9 @@ import asyncio
 import csv
 import io
 import logging
+import math
 import shutil
+import statistics
 from collections import OrderedDict
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -43,6 +45,7 @@ from app.schemas import (
     MetricSeries,
     MetricsPublic,
     RunCreate,
+    RunEstimate,
     RunPublic,
     RunsPublic,
     RunStatus,
@@ -80,9 +83,26 @@ def run_warnings(fractions: dict[str, float], *, active: bool) -> list[str]:
     ]
 
 
+def planned_steps(resolved_config: dict[str, Any] | None, total_steps: int) -> int | None:
+    """``total_steps`` rounded up to whole rollouts, as the trainer runs them (None without the config)."""
+    if not resolved_config:
+        return None
+    ppo = resolved_config.get("ppo") or {}
+    batch = int(ppo.get("num_envs", 1)) * int(ppo.get("num_steps", 1))
+    return max(1, math.ceil(total_steps / batch)) * batch
+
+
+def eta_seconds(run: Run, planned: int | None, summary: dict[str, Any]) -> float | None:
+    speed = summary.get("steps_per_second")
+    if run.status != "running" or not speed or not run.env_steps:
+        return None
+    return max(0.0, ((planned or run.total_steps) - run.env_steps) / float(speed))
+
+
 def run_public(run: Run) -> RunPublic:
     summary = dict(run.summary or {})
     fractions = helper_nonfinite_fractions(summary, run.env_steps)
+    planned = planned_steps(run.resolved_config, run.total_steps)
     return RunPublic(
         id=run.id,
         status=run.status,  # type: ignore[arg-type]
@@ -112,6 +132,8 @@ def run_public(run: Run) -> RunPublic:
         resumes=run.resumes or 0,
         resolved_config=run.resolved_config,  # type: ignore[arg-type]
         provenance=run.provenance,  # type: ignore[arg-type]
+        planned_steps=planned,
+        eta_seconds=eta_seconds(run, planned, summary),
         warnings=run_warnings(fractions, active=run.status in ACTIVE_STATUSES),
     )
 
@@ -174,6 +196,57 @@ def create_run(
     runner.start(public.id)
     response.headers["Location"] = f"/api/runs/{public.id}"
     return public
+
+
+@router.post(
+    "/estimate",
+    responses={
+        status.HTTP_422_UNPROCESSABLE_CONTENT: {
+            "model": ValidationErrorBody,
+            "description": "The run would be refused: the same items as ``POST /api/runs``.",
+        }
+    },
+)
+def estimate_run(run_in: RunCreate, session: ReadSessionDep) -> RunEstimate:
+    """How long the run would take on this service: its planned steps at the median speed of the latest
+    finished runs of the same env and method here (of the same env, when there are none). Stores nothing."""
+    try:
+        accepted = validate_run_request(
+            env=run_in.env,
+            method=run_in.method,
+            helpers=[(h.name, h.expression) for h in run_in.helpers],
+            total_steps=run_in.total_steps,
+            seed=run_in.seed,
+            delay=run_in.delay,
+            config=run_in.config,
+            device=run_in.device,
+            strict_helpers=run_in.strict_helpers,
+        )
+    except RunValidationError as error:
+        raise HTTPException(
+            status_code=status.HTTP_422_UNPROCESSABLE_CONTENT, detail=error.errors
+        ) from None
+    planned = planned_steps(accepted.resolved_config, run_in.total_steps) or run_in.total_steps
+    with session.begin():
+        speeds = crud.recent_speeds(session=session, env=run_in.env, method=run_in.method)
+        basis = f"{run_in.env} with {run_in.method}"
+        if not speeds:
+            speeds = crud.recent_speeds(session=session, env=run_in.env, method=None)
+            basis = f"{run_in.env} (any method)"
+    if not speeds:
+        return RunEstimate(
+            planned_steps=planned,
+            steps_per_second=None,
+            seconds=None,
+            basis=f"no finished run of {run_in.env} on this service yet",
+        )
+    speed = statistics.median(speeds)
+    return RunEstimate(
+        planned_steps=planned,
+        steps_per_second=speed,
+        seconds=planned / speed,
+        basis=f"median of the {len(speeds)} latest finished run{'s' if len(speeds) > 1 else ''} of {basis}",
+    )
 
 
 class RunListCache:
