@@ -479,6 +479,9 @@ class HelperWeightsPublic(BaseModel):
     final: bool
     """True once the run stopped: the verdicts no longer change."""
     learns_helper_weights: bool
+    fixed_helper_weight: float | None = None
+    """The weight every helper keeps throughout, for a method that weights helpers without learning it
+    (naive shaping: 1); null otherwise."""
     """Whether the run's method learns helper weights at all (ppo, naive, dpba and pbrs do not)."""
 
 

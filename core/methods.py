@@ -29,6 +29,8 @@ class MethodSpec:
     """Whether helper rewards r_h enter the training reward."""
     learns_helper_weights: bool = False
     """Whether it learns a weight z per helper (and so gives each helper a verdict)."""
+    fixed_helper_weight: float | None = None
+    """The weight every helper has throughout, for methods that weight helpers but learn no weight (naive: 1)."""
 
     def hyperparameters(self) -> list[Hyperparameter]:
         """PPO's hyperparameters followed by the method's own."""
@@ -72,6 +74,7 @@ register_method(
         config_cls=None,
         make_transform=lambda context, _config: NaiveShaping(context),
         uses_helpers=True,
+        fixed_helper_weight=1.0,
     )
 )
 register_method(

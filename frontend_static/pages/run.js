@@ -407,10 +407,13 @@ class RunPage {
 
   helpersBlock() {
     if (!this.run.helpers.length) return h("p", { class: "muted" }, "No helper rewards: the agent trains on the primary reward.");
+    this.fixedWeightHosts = new Map(this.run.helpers.map((x) => [x.name, h("span", { class: "muted small fixed-weight" })]));
     return h(
       "ul",
       { class: "helper-list" },
-      this.run.helpers.map((x) => h("li", {}, h("span", { class: "helper-name" }, x.name), h("code", { class: "expression" }, x.expression))),
+      this.run.helpers.map((x) =>
+        h("li", {}, h("span", { class: "helper-name" }, x.name), this.fixedWeightHosts.get(x.name), h("code", { class: "expression" }, x.expression)),
+      ),
     );
   }
 
@@ -469,11 +472,11 @@ class RunPage {
       this.errorBox.hidden = false;
     } else this.errorBox.hidden = true;
     const s = run.summary;
-    const stat = (label, value) => h("div", { class: "stat" }, h("dt", {}, label), h("dd", {}, value));
+    const stat = (label, value, title) => h("div", { class: "stat", title }, h("dt", {}, label), h("dd", {}, value));
     setChildren(
       this.statsHost,
       stat("Latest return", formatValue(s.latest_return)),
-      stat("Final return", formatValue(s.final_return)),
+      stat("Final return", formatValue(s.final_return), "Mean primary return of the run's last 20 episodes, once it finished"),
       stat("Episodes", String(s.episodes ?? 0)),
       stat("Steps/s", s.steps_per_second ? formatSteps(s.steps_per_second) : "–"),
       stat("Elapsed", formatDuration(s.elapsed_seconds)),
@@ -583,6 +586,9 @@ class RunPage {
     for (const helper of weights.helpers) {
       const host = this.verdictHosts.get(helper.name);
       if (host) setChildren(host, verdictLine(helper.verdict, weights));
+    }
+    if (weights.fixed_helper_weight !== null && weights.fixed_helper_weight !== undefined) {
+      for (const host of this.fixedWeightHosts?.values() ?? []) host.textContent = ` · fixed weight ${weights.fixed_helper_weight} (not learned)`;
     }
   }
 
@@ -784,9 +790,13 @@ class RunPage {
 }
 
 /** "FLIP z̄ −0.82 [−0.95, −0.70] · 97% confident · last 12 outer steps", provisional while the run trains. */
-function verdictLine(verdict, { final, learns_helper_weights: learns }) {
+function verdictLine(verdict, { final, learns_helper_weights: learns, fixed_helper_weight: fixed }) {
   if (!verdict) {
-    const text = learns ? "A verdict after the first outer steps." : "No verdict: this method does not learn helper weights.";
+    const text = learns
+      ? "A verdict after the first outer steps."
+      : fixed !== null && fixed !== undefined
+        ? `Fixed weight ${fixed}: this method adds the helper as written and learns no weight (so no verdict).`
+        : "No verdict: this method does not learn helper weights.";
     return h("p", { class: "verdict verdict-none muted small" }, text);
   }
   const [low, high] = verdict.interval;

@@ -496,6 +496,18 @@ def test_helper_weights_of_a_run_without_learned_weights_are_empty(client):
     ]
 
 
+def test_naive_shaping_reports_its_fixed_helper_weight_and_other_methods_none(client):
+    naive = client.post("/api/runs", json=run_body(method="naive")).json()
+    weights = client.get(f"/api/runs/{naive['id']}/helper-weights").json()
+    assert weights["fixed_helper_weight"] == 1.0 and weights["learns_helper_weights"] is False
+    for method in ("ppo", "implicit", "pbrs"):
+        run = client.post("/api/runs", json=run_body(method=method)).json()
+        assert (
+            client.get(f"/api/runs/{run['id']}/helper-weights").json()["fixed_helper_weight"]
+            is None
+        )
+
+
 def test_ids_cursors_and_offsets_beyond_the_store_are_refused_by_the_schema_never_a_500(client):
     """The store's integer columns are 32-bit on PostgreSQL (and SQLite cannot bind past 64 bits): the
     schema bounds every id, cursor and offset, so what lies beyond is a 422 naming the parameter."""

@@ -39,6 +39,8 @@ def test_a_broken_helper_is_announced_in_the_preview_the_run_page_and_the_runs_l
     warning = page.get_by_test_id("run-warnings")
     expect(warning).to_be_visible()
     expect(warning).to_contain_text("helper 'left_root' was NaN or infinite on")
+    # Naive shaping's helper weight is reported as what it is: fixed at 1.
+    expect(page.locator(".fixed-weight")).to_have_text(" · fixed weight 1 (not learned)")
     screenshot("run-broken-helper")
     page.goto(f"{live_server.url}/#/runs")
     expect(page.locator(".helper-chip.helper-broken")).to_have_text("⚠ left_root")

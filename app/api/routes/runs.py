@@ -574,4 +574,5 @@ def read_run_helper_weights(run_id: RunId, session: ReadSessionDep) -> HelperWei
         ),
         final=final,
         learns_helper_weights=method is not None and method.learns_helper_weights,
+        fixed_helper_weight=method.fixed_helper_weight if method is not None else None,
     )
