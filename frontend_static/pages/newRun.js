@@ -536,6 +536,7 @@ class NewRunPage {
   async submit(event) {
     event.preventDefault();
     setChildren(this.submitErrors);
+    this.clearFieldErrors();
     for (const input of this.advancedInputs.values()) input.error.hidden = true;
     this.submitButton.disabled = true;
     this.submitButton.textContent = "Starting…";
@@ -552,11 +553,50 @@ class NewRunPage {
     }
   }
 
+  /** The run's own fields, by the name the API gives them in an error's ``loc``, with their labels. */
+  runFields() {
+    return {
+      env: [this.envSelect, "Environment"],
+      method: [this.methodSelect, "Method"],
+      total_steps: [this.stepsInput, "Steps"],
+      seed: [this.seedInput, "Seed"],
+      delay: [this.delayInput, "Delay"],
+      tags: [this.tagsInput, "Tags"],
+      notes: [this.notesInput, "Notes"],
+    };
+  }
+
+  clearFieldErrors() {
+    for (const [input] of Object.values(this.runFields())) {
+      input.removeAttribute("aria-invalid");
+      input.parentElement?.querySelector(":scope > .field-error")?.remove();
+    }
+  }
+
+  /** Mark ``input`` invalid and say why under it. */
+  showFieldError(input, message) {
+    input.setAttribute("aria-invalid", "true");
+    let box = input.parentElement.querySelector(":scope > .field-error");
+    if (!box) {
+      box = h("p", { class: "field-error", role: "alert" });
+      input.insertAdjacentElement("afterend", box);
+    }
+    box.textContent = message;
+  }
+
   showSubmitErrors(error) {
     const items = error instanceof ApiError ? error.items : [{ msg: String(error), loc: [] }];
     const messages = [];
+    const fields = this.runFields();
     for (const item of items) {
       const loc = (item.loc || []).filter((part) => part !== "body");
+      if (typeof loc[0] === "string" && fields[loc[0]] && loc.length <= 2) {
+        const [input, label] = fields[loc[0]];
+        const words = inWords(item);
+        this.showFieldError(input, words);
+        messages.push(`${label}: ${words}`);
+        continue;
+      }
       if (loc[0] === "helpers" && typeof loc[1] === "number" && this.rows[loc[1]]) {
         const row = this.rows[loc[1]];
         if (loc[2] === "expression") row.showErrors([item]);
@@ -580,6 +620,34 @@ class NewRunPage {
     this.destroyed = true;
     this.scheduleEstimate.cancel();
     for (const row of this.rows) row.destroy();
+  }
+}
+
+/** A validation item in the designer's words: "at most 10,000,000 (got 20,000,000)" rather than pydantic's. */
+export function inWords(item) {
+  const number = (value) => (typeof value === "number" ? value.toLocaleString("en-US") : JSON.stringify(value));
+  const got = item.input !== undefined && item.input !== null && typeof item.input !== "object" ? ` (got ${number(item.input)})` : "";
+  const ctx = item.ctx || {};
+  switch (item.type) {
+    case "less_than_equal":
+      return `at most ${number(ctx.le)}${got}`;
+    case "less_than":
+      return `less than ${number(ctx.lt)}${got}`;
+    case "greater_than_equal":
+      return `at least ${number(ctx.ge)}${got}`;
+    case "greater_than":
+      return `more than ${number(ctx.gt)}${got}`;
+    case "int_parsing":
+    case "int_type":
+    case "int_from_float":
+      return `a whole number is needed${got}`;
+    case "missing":
+      return "required";
+    case "string_too_long":
+    case "too_long":
+      return `too long: at most ${number(ctx.max_length)} ${item.type === "string_too_long" ? "characters" : "items"}`;
+    default:
+      return item.msg;
   }
 }
 

@@ -3,6 +3,8 @@ and a mistyped id answered with the close ones, never a silent fallback."""
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from playwright.sync_api import Page, expect
 
@@ -48,4 +50,29 @@ def test_a_mistyped_env_is_answered_with_the_close_ids(page: Page, live_server, 
     environment.dispatch_event("change")
     expect(environment).not_to_have_attribute("aria-invalid", "true")
     expect(page.get_by_role("button", name="theta2_dot")).to_be_visible()
+    assert console.errors == []
+
+
+def test_a_refused_run_marks_each_field_and_says_why_in_words(
+    page: Page, live_server, console
+) -> None:
+    console.allowed.append((422, "/api/runs"))
+    page.goto(live_server.url + "/#/new")
+    page.get_by_label("Expression", exact=True).fill("-0.1 * (abs(theta) < 0.05)")
+    steps, seed = page.get_by_label("Steps", exact=True), page.get_by_label("Seed", exact=True)
+    steps.fill("20000000")
+    seed.fill("-1")
+    page.get_by_role("button", name="Start run").click()
+    expect(steps).to_have_attribute("aria-invalid", "true")
+    expect(seed).to_have_attribute("aria-invalid", "true")
+    expect(page.get_by_text("at most 10,000,000 (got 20,000,000)").first).to_be_visible()
+    errors = page.locator(".submit-errors li")
+    expect(errors).to_have_text(
+        ["Steps: at most 10,000,000 (got 20,000,000)", "Seed: at least 0 (got -1)"]
+    )
+    # Mended, the marks go at the next try.
+    steps.fill("2048")
+    seed.fill("1")
+    page.get_by_role("button", name="Start run").click()
+    expect(page).to_have_url(re.compile(r"#/runs/\d+$"))
     assert console.errors == []
