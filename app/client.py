@@ -331,7 +331,7 @@ class Client:
         iteration's values). Raises TimeoutError when ``timeout`` seconds pass first.
         """
         deadline = None if timeout is None else time.monotonic() + timeout
-        with self._event_stream(f"/api/runs/{run_id}/events", None, deadline) as stream:
+        with _EventStream(self, f"/api/runs/{run_id}/events", None, deadline, False) as stream:
             # After connecting (the stream starts at the newest event), so that an end is never missed.
             run = self.get_run(run_id)
             if run.status in ENDED_STATUSES:
@@ -455,18 +455,8 @@ class Client:
         """
         path = "/api/events" if run_id is None else f"/api/runs/{run_id}/events"
         deadline = None if timeout is None else time.monotonic() + timeout
-        with self._event_stream(path, last_event_id, deadline, stop_at_deadline=True) as stream:
+        with _EventStream(self, path, last_event_id, deadline, True) as stream:
             yield from stream
-
-    def _event_stream(
-        self,
-        path: str,
-        last_event_id: int | None,
-        deadline: float | None,
-        *,
-        stop_at_deadline: bool = False,
-    ) -> _EventStream:
-        return _EventStream(self, path, last_event_id, deadline, stop_at_deadline)
 
     def _raise_for(self, response: httpx.Response, method: str, path: str) -> typing.NoReturn:
         try:

@@ -174,14 +174,15 @@ def config_to_dict(config: TrainConfig) -> dict[str, Any]:
     data = dataclasses.asdict(config)
     if config.method_config is not None:
         data["method_config"] = dataclasses.asdict(config.method_config)
-    return _json_ready(data)
+    return json_ready(data)
 
 
-def _json_ready(value: Any) -> Any:
+def json_ready(value: Any) -> Any:
+    """``value`` with every tuple a list, in nested dicts and lists: the form JSON and YAML read back."""
     if isinstance(value, dict):
-        return {k: _json_ready(v) for k, v in value.items()}
+        return {k: json_ready(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_json_ready(v) for v in value]
+        return [json_ready(v) for v in value]
     return value
 
 

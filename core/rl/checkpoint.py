@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from core.config import TrainConfig, config_to_dict
+from core.config import TrainConfig, config_to_dict, json_ready
 from core.envs.registry import describe_env
 from core.rl.networks import ActorCritic
 from core.rl.normalization import ObservationNormalizer
@@ -95,7 +95,9 @@ def load_training_state(path: str | Path, config: TrainConfig) -> dict[str, Any]
     saved = {k: v for k, v in payload["config"].items() if k not in RESUME_CONFIG_IGNORED}
     wanted = {k: v for k, v in config_to_dict(config).items() if k not in RESUME_CONFIG_IGNORED}
     differ = sorted(
-        k for k in saved.keys() | wanted.keys() if _plain(saved.get(k)) != _plain(wanted.get(k))
+        k
+        for k in saved.keys() | wanted.keys()
+        if json_ready(saved.get(k)) != json_ready(wanted.get(k))
     )
     if differ:
         raise ValueError(
@@ -115,15 +117,6 @@ def checkpoint_resumable(path: str | Path) -> bool:
         and payload.get("format") == CHECKPOINT_FORMAT
         and payload.get("training_state") is not None
     )
-
-
-def _plain(value: Any) -> Any:
-    """Tuples and lists compare equal (a config read back from a file has lists)."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    return value
 
 
 class Policy:

@@ -36,7 +36,7 @@ from app.api.openapi import created_response
 from app.db import crud
 from app.db.engine import read_only
 from app.db.models import ACTIVE_STATUSES, Run
-from app.run_config import RunValidationError, validate_run_request
+from app.run_config import AcceptedRun, RunValidationError, validate_run_request
 from app.schemas import (
     ErrorMessage,
     HelperVerdictPublic,
@@ -81,6 +81,27 @@ def run_warnings(fractions: dict[str, float], *, active: bool) -> list[str]:
         for name, fraction in fractions.items()
         if fraction > core.HELPER_WARNING_FRACTION
     ]
+
+
+def accept_run(run_in: RunCreate, *, check_device: bool) -> AcceptedRun:
+    """``validate_run_request`` on a request body; its problems as the 422 that lists them all."""
+    try:
+        return validate_run_request(
+            env=run_in.env,
+            method=run_in.method,
+            helpers=[(h.name, h.expression) for h in run_in.helpers],
+            total_steps=run_in.total_steps,
+            seed=run_in.seed,
+            delay=run_in.delay,
+            config=run_in.config,
+            device=run_in.device,
+            strict_helpers=run_in.strict_helpers,
+            check_device=check_device,
+        )
+    except RunValidationError as error:
+        raise HTTPException(
+            status_code=status.HTTP_422_UNPROCESSABLE_CONTENT, detail=error.errors
+        ) from None
 
 
 def planned_steps(resolved_config: dict[str, Any] | None, total_steps: int) -> int | None:
@@ -161,23 +182,7 @@ def create_run(
 ) -> RunPublic:
     """Queue a run. It is validated completely first (env, method, helpers, hyperparameters, ranges,
     device), and its whole config (``resolved_config``: every hyperparameter) is built once and stored."""
-    try:
-        accepted = validate_run_request(
-            env=run_in.env,
-            method=run_in.method,
-            helpers=[(h.name, h.expression) for h in run_in.helpers],
-            total_steps=run_in.total_steps,
-            seed=run_in.seed,
-            delay=run_in.delay,
-            config=run_in.config,
-            device=run_in.device,
-            strict_helpers=run_in.strict_helpers,
-            check_device=settings.backend == "local",
-        )
-    except RunValidationError as error:
-        raise HTTPException(
-            status_code=status.HTTP_422_UNPROCESSABLE_CONTENT, detail=error.errors
-        ) from None
+    accepted = accept_run(run_in, check_device=settings.backend == "local")
     with session.begin():
         run = crud.create_run(
             session=session,
@@ -210,22 +215,7 @@ def create_run(
 def estimate_run(run_in: RunCreate, session: ReadSessionDep) -> RunEstimate:
     """How long the run would take on this service: its planned steps at the median speed of the latest
     finished runs of the same env and method here (of the same env, when there are none). Stores nothing."""
-    try:
-        accepted = validate_run_request(
-            env=run_in.env,
-            method=run_in.method,
-            helpers=[(h.name, h.expression) for h in run_in.helpers],
-            total_steps=run_in.total_steps,
-            seed=run_in.seed,
-            delay=run_in.delay,
-            config=run_in.config,
-            device=run_in.device,
-            strict_helpers=run_in.strict_helpers,
-        )
-    except RunValidationError as error:
-        raise HTTPException(
-            status_code=status.HTTP_422_UNPROCESSABLE_CONTENT, detail=error.errors
-        ) from None
+    accepted = accept_run(run_in, check_device=False)
     planned = planned_steps(accepted.resolved_config, run_in.total_steps) or run_in.total_steps
     with session.begin():
         speeds = crud.recent_speeds(session=session, env=run_in.env, method=run_in.method)
