@@ -88,6 +88,16 @@ class EnvVariablePublic(BaseModel):
     description: str
 
 
+class EnvViewerPublic(BaseModel):
+    """How the 3D viewer shows a rollout of this env, known before any rollout starts."""
+
+    scene: Literal["mujoco", "cartpole", "frames"] | None
+    """``mujoco``: the env's MuJoCo model posed per frame; ``cartpole``: a cart and pole drawn from CartPole's
+    state; ``frames``: images from the env's own renderer; None: no 3D view (rollouts are refused)."""
+    reason: str
+    """What the scene is, or why there is none."""
+
+
 class EnvPublic(BaseModel):
     id: str
     action_kind: Literal["discrete", "continuous"]
@@ -98,6 +108,7 @@ class EnvPublic(BaseModel):
     action_high: list[float] | None
     max_episode_steps: int | None
     variables: list[EnvVariablePublic]
+    viewer: EnvViewerPublic
 
 
 class EnvsPublic(BaseModel):
@@ -323,6 +334,8 @@ class _ResolvedConfigBase(BaseModel):
     torch_threads: int
     run_dir: str | None = None
     checkpoint_every_steps: int = 0
+    strict_helpers: bool = False
+    """Fail the run when a helper is non-finite on more than ``core.HELPER_WARNING_FRACTION`` of steps."""
 
 
 def _resolved_config_model(spec: core.MethodSpec) -> type[_ResolvedConfigBase]:

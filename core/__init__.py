@@ -63,7 +63,15 @@ from core.rewards.presets import HELPER_PRESETS, HelperPreset
 from core.rewards.validation import sample_helper_inputs, validate_helper_reward
 from core.rl.checkpoint import Policy, checkpoint_resumable, load_policy
 from core.rl.trainer import HELPER_WARNING_FRACTION
-from core.rollouts import Evaluation, PolicyRollout, evaluate_policy, rollout_policy
+from core.rollouts import (
+    Evaluation,
+    PolicyRollout,
+    SceneKind,
+    ViewerSupport,
+    evaluate_policy,
+    rollout_policy,
+    viewer_support,
+)
 from core.shaped_reward import (
     HelperRewardWrapper,
     LearnedReward,
@@ -116,11 +124,13 @@ __all__ = [
     "ReportFiles",
     "RunFinished",
     "RunProgress",
+    "SceneKind",
     "SeedAgreement",
     "ShapedRewardVectorWrapper",
     "ShapedRewardWrapper",
     "TensorBoardWriter",
     "TrainConfig",
+    "ViewerSupport",
     "checkpoint_resumable",
     "compile_helper_reward",
     "config_from_dict",
@@ -154,6 +164,7 @@ __all__ = [
     "train",
     "unknown_env_message",
     "validate_helper_reward",
+    "viewer_support",
     "write_report",
     "write_run_config",
 ]

@@ -6,19 +6,101 @@ its learned weight z_phi (where the method learns one), f_phi, and the total the
 
 from __future__ import annotations
 
+import functools
 import itertools
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import mujoco
 import numpy as np
+from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
+from core.envs.mujoco_variables import is_mujoco_env
 from core.envs.registry import make_env
 from core.rl.checkpoint import Policy, load_policy
 from core.shaped_reward import LearnedReward, config_from_checkpoint
+
+SceneKind = Literal["mujoco", "cartpole", "frames"]
+"""How a rollout is drawn: ``mujoco``, the env's own MjModel posed per frame; ``cartpole``, a cart and pole
+drawn from CartPole's state; ``frames``, images from the env's own ``render_mode="rgb_array"`` renderer."""
+
+MAX_FRAME_SIDE = 256
+"""Rendered frames are subsampled (every k-th pixel) until their longer side is at most this many pixels."""
+
+
+@dataclass(frozen=True)
+class ViewerSupport:
+    """Whether and how the 3D viewer can show ``env_id``: ``scene`` is None when it cannot, ``reason`` says why."""
+
+    env_id: str
+    scene: SceneKind | None
+    reason: str
+
+    def require(self) -> SceneKind:
+        """The scene kind, or ValueError with ``reason``."""
+        if self.scene is None:
+            raise ValueError(self.reason)
+        return self.scene
+
+
+@functools.cache
+def viewer_support(env_id: str) -> ViewerSupport:
+    """How the viewer draws ``env_id``, decided before any rollout: a MuJoCo scene from the env's model, the
+    CartPole scene, the env's own rendered frames (tried once here), or no scene with the reason."""
+    try:
+        env = make_env(env_id)
+    except Exception as error:  # a registered id whose dependency is missing, and the like
+        return ViewerSupport(env_id, None, f"no 3D scene for {env_id}: it cannot be made ({error})")
+    try:
+        if is_mujoco_env(env):
+            return ViewerSupport(env_id, "mujoco", "a 3D scene built from the env's MuJoCo model")
+        if isinstance(env.unwrapped, CartPoleEnv):
+            return ViewerSupport(
+                env_id, "cartpole", "a 3D cart and pole drawn from CartPole's state"
+            )
+        modes = list(env.metadata.get("render_modes", []))
+    finally:
+        env.close()
+    reason = _render_problem(env_id, modes)
+    if reason is None:
+        return ViewerSupport(env_id, "frames", "frames drawn by the env's own renderer (rgb_array)")
+    return ViewerSupport(
+        env_id, None, f"no 3D scene for {env_id}: it is not a MuJoCo env, and {reason}"
+    )
+
+
+def _render_problem(env_id: str, modes: list[str]) -> str | None:
+    """None when ``env_id`` renders an RGB frame after reset; otherwise what stops it, in words."""
+    if "rgb_array" not in modes:
+        return (
+            f"its renderer offers {', '.join(map(str, modes)) or 'no render mode'}, not rgb_array"
+        )
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame renders off-screen, with no display
+    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+    try:
+        env = make_env(env_id, render_mode="rgb_array")
+    except Exception as error:
+        return f"it cannot be made to render rgb_array ({type(error).__name__}: {error})"
+    try:
+        env.reset(seed=0)
+        frame = env.render()
+    except Exception as error:  # e.g. gymnasium's DependencyNotInstalled when pygame is missing
+        return f"its renderer failed ({type(error).__name__}: {error})"
+    finally:
+        env.close()
+    if not isinstance(frame, np.ndarray) or frame.ndim != 3 or frame.shape[2] not in (3, 4):
+        return "its renderer does not return an RGB image"
+    return None
+
+
+def _subsampled(frame: np.ndarray) -> np.ndarray:
+    """An RGB ``frame`` with every k-th pixel kept, k the smallest making its longer side <= MAX_FRAME_SIDE."""
+    stride = -(-max(frame.shape[:2]) // MAX_FRAME_SIDE)
+    return np.ascontiguousarray(frame[::stride, ::stride, :3], dtype=np.uint8)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -32,14 +114,19 @@ class PolicyRollout:
     frame_dt: float
     """Seconds of simulated time between frames (the env's control step)."""
     helper_names: tuple[str, ...]
+    scene: SceneKind
+    """How the viewer draws it (:data:`SceneKind`)."""
     state: np.ndarray
-    """``[T + 1, S]``: MuJoCo qpos for MuJoCo envs, the env's state vector otherwise (CartPole: x, x_dot, theta, theta_dot)."""
+    """``[T + 1, S]``: MuJoCo qpos for MuJoCo envs, the env's state vector otherwise (CartPole: x, x_dot,
+    theta, theta_dot; ``S = 0`` for an env that keeps none)."""
     body_names: tuple[str, ...]
     """MuJoCo bodies (world excluded); empty for non-MuJoCo envs."""
     body_positions: np.ndarray
     """``[T + 1, B, 3]`` world positions of the bodies (MuJoCo ``xpos``)."""
     body_quaternions_wxyz: np.ndarray
     """``[T + 1, B, 4]`` world orientations, w first (MuJoCo ``xquat``)."""
+    frames: np.ndarray | None
+    """``[T + 1, H, W, 3]`` uint8 images from the env's renderer for a ``frames`` scene; None otherwise."""
     primary_reward: np.ndarray
     """``[T]`` r_p as the agent received it (delayed when the run was)."""
     true_reward: np.ndarray
@@ -81,19 +168,30 @@ class PolicyRollout:
 def rollout_policy(
     checkpoint: str | Path, *, seed: int = 0, max_steps: int = 1000, deterministic: bool = True
 ) -> PolicyRollout:
-    """Roll out a checkpoint for one episode (at most ``max_steps``), deterministically for a given seed."""
+    """Roll out a checkpoint for one episode (at most ``max_steps``), deterministically for a given seed.
+
+    Raises:
+        ValueError: the viewer cannot draw the checkpoint's env (:func:`viewer_support` says why).
+    """
     learned = LearnedReward(checkpoint)
     policy, config = learned.policy, learned.config
-    env = make_env(config.env_id, delay=config.delay)
+    scene = viewer_support(config.env_id).require()
+    render = scene == "frames"
+    env = make_env(
+        config.env_id, delay=config.delay, **({"render_mode": "rgb_array"} if render else {})
+    )
     rng = np.random.default_rng(seed)
     try:
         unwrapped = env.unwrapped
-        is_mujoco = hasattr(unwrapped, "model") and hasattr(unwrapped, "data")
+        is_mujoco = scene == "mujoco"
+        kinematics = mujoco.MjData(unwrapped.model) if is_mujoco else None
         obs, _ = env.reset(seed=seed)
         states, positions, quaternions = [_state(unwrapped, is_mujoco)], [], []
+        frames = [_subsampled(env.render())] if render else []
         if is_mujoco:
-            positions.append(unwrapped.data.xpos[1:].copy())
-            quaternions.append(unwrapped.data.xquat[1:].copy())
+            position, quaternion = _body_poses(unwrapped.model, unwrapped.data.qpos, kinematics)
+            positions.append(position)
+            quaternions.append(quaternion)
         obs_list, next_obs_list, actions, env_actions = [], [], [], []
         rewards, true_rewards, terminated_list, ended_list = [], [], [], []
         for step in play_episode(
@@ -108,9 +206,12 @@ def rollout_policy(
             terminated_list.append(step.terminated)
             ended_list.append(step.terminated or step.truncated)
             states.append(_state(unwrapped, is_mujoco))
+            if render:
+                frames.append(_subsampled(env.render()))
             if is_mujoco:
-                positions.append(unwrapped.data.xpos[1:].copy())
-                quaternions.append(unwrapped.data.xquat[1:].copy())
+                position, quaternion = _body_poses(unwrapped.model, unwrapped.data.qpos, kinematics)
+                positions.append(position)
+                quaternions.append(quaternion)
         body_names = (
             tuple(
                 mujoco.mj_id2name(unwrapped.model, mujoco.mjtObj.mjOBJ_BODY, i) or f"body_{i}"
@@ -142,10 +243,12 @@ def rollout_policy(
         checkpoint_env_steps=policy.env_steps,
         frame_dt=frame_dt,
         helper_names=tuple(h.name for h in config.helpers),
-        state=np.asarray(states),
+        scene=scene,
+        state=_stacked_states(states),
         body_names=body_names,
         body_positions=np.asarray(positions) if is_mujoco else np.zeros((steps + 1, 0, 3)),
         body_quaternions_wxyz=np.asarray(quaternions) if is_mujoco else np.zeros((steps + 1, 0, 4)),
+        frames=np.stack(frames) if render else None,
         primary_reward=rollout.rewards[:, 0],
         true_reward=np.asarray(true_rewards, dtype=np.float64),
         helper_rewards=terms.helper_rewards[:, 0],
@@ -198,11 +301,38 @@ def play_episode(
             return
 
 
+def _body_poses(
+    model: mujoco.MjModel, qpos: np.ndarray, scratch: mujoco.MjData | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(xpos, xquat)`` of every body but the world for ``qpos``, by forward kinematics on ``scratch``.
+
+    Not the env's own ``xpos``: after ``mj_step`` those are from the start of the last substep, a substep
+    behind the ``qpos`` the step ended at.
+    """
+    assert scratch is not None
+    scratch.qpos[:] = qpos
+    mujoco.mj_kinematics(model, scratch)
+    return scratch.xpos[1:].copy(), scratch.xquat[1:].copy()
+
+
 def _state(unwrapped: Any, is_mujoco: bool) -> np.ndarray:
     if is_mujoco:
         return unwrapped.data.qpos.copy()
     state = getattr(unwrapped, "state", None)
-    return np.asarray(state if state is not None else [], dtype=np.float64).copy()
+    try:
+        return np.asarray(state if state is not None else [], dtype=np.float64).ravel().copy()
+    except (
+        TypeError,
+        ValueError,
+    ):  # a state that is not numbers (an env's own object): not recorded
+        return np.zeros(0)
+
+
+def _stacked_states(states: list[np.ndarray]) -> np.ndarray:
+    """``[T + 1, S]``; ``[T + 1, 0]`` when the env's state changes shape or is not kept."""
+    if len({state.shape for state in states}) == 1:
+        return np.stack(states)
+    return np.zeros((len(states), 0))
 
 
 def _env_action(space: gym.Space[Any], action: np.ndarray) -> Any:
@@ -251,9 +381,13 @@ def evaluate_policy(
 
 
 __all__ = [
+    "MAX_FRAME_SIDE",
     "Evaluation",
     "PolicyRollout",
+    "SceneKind",
+    "ViewerSupport",
     "config_from_checkpoint",
     "evaluate_policy",
     "rollout_policy",
+    "viewer_support",
 ]

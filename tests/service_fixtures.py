@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
+import gymnasium as gym
+import numpy as np
 import pytest
 from sqlalchemy import update
 from sqlalchemy.orm import Session
 
+import core
 from app.config import Settings
 from app.db import crud
 from app.db.models import Run
@@ -143,3 +147,55 @@ def wait_until(condition: Callable[[], Any], *, timeout: float, interval: float 
         if time.monotonic() > deadline:
             raise AssertionError(f"condition not met within {timeout} s")
         time.sleep(interval)
+
+
+class NoSceneEnv(gym.Env):
+    """Trains (Box observations, two actions) but has no MuJoCo model and no renderer: no 3D view."""
+
+    metadata: ClassVar[dict[str, list[str]]] = {"render_modes": []}
+    observation_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float64)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        super().reset(seed=seed)
+        return np.zeros(2), {}
+
+    def step(self, action: Any) -> Any:
+        return np.zeros(2), 0.0, False, False, {}
+
+
+@contextlib.contextmanager
+def registered_env(env_id: str, entry_point: Any = NoSceneEnv) -> Iterator[str]:
+    """``env_id`` registered with Gymnasium in this process for the block; core's per-id caches forget it."""
+    gym.register(id=env_id, entry_point=entry_point, max_episode_steps=10)
+    try:
+        yield env_id
+    finally:
+        del gym.registry[env_id]
+        core.viewer_support.cache_clear()
+        core.describe_env.cache_clear()
+
+
+def train_and_roll_out(
+    run_dir: Path,
+    env_id: str,
+    helpers: tuple[core.HelperSpec, ...] = (),
+    *,
+    max_steps: int = 200,
+) -> core.PolicyRollout:
+    """A 128-step naive run of ``env_id`` in ``run_dir``, then a seed-0 rollout of its checkpoint."""
+    config = core.make_train_config(
+        env_id=env_id,
+        method="naive",
+        total_steps=128,
+        seed=1,
+        helpers=helpers,
+        hyperparameters=TINY_CONFIG,
+        run_dir=str(run_dir),
+    )
+    checkpoint = None
+    for event in core.train(config):
+        if isinstance(event, core.CheckpointSaved):
+            checkpoint = event.path
+    assert checkpoint is not None
+    return core.rollout_policy(checkpoint, seed=0, max_steps=max_steps)

@@ -28,7 +28,7 @@ _ARRAYS = (
     "helper_rewards",
     "shaped_reward",
 )
-_OPTIONAL_ARRAYS = ("helper_weights", "bonus")
+_OPTIONAL_ARRAYS = ("helper_weights", "bonus", "frames")
 
 
 _META = (
@@ -38,6 +38,7 @@ _META = (
     "checkpoint_env_steps",
     "frame_dt",
     "helper_names",
+    "scene",
     "body_names",
 )
 
@@ -71,6 +72,8 @@ def load_rollout(folder: Path) -> PolicyRollout:
         checkpoint_env_steps=int(meta["checkpoint_env_steps"]),
         frame_dt=float(meta["frame_dt"]),
         helper_names=tuple(meta["helper_names"]),
+        # Rollouts saved before frames existed were MuJoCo (bodies) or CartPole.
+        scene=meta.get("scene", "mujoco" if meta["body_names"] else "cartpole"),
         body_names=tuple(meta["body_names"]),
         **arrays,
         **optional,

@@ -1,4 +1,5 @@
-"""Drawing a rollout in viser: one scene node per MuJoCo body (or CartPole's cart and pole), posed per frame.
+"""Drawing a rollout in viser: one scene node per MuJoCo body (or CartPole's cart and pole), posed per frame;
+for any other env, the frames its own renderer drew, shown on an upright image plane.
 
 Geometry comes from mjviser's MuJoCo-to-trimesh conversion (``mjviser.conversions.merge_geoms``: every geom
 type, materials and mesh assets, in the body's frame). Its ``ViserMujocoScene`` is not used: it batches bodies
@@ -16,7 +17,7 @@ import numpy as np
 import viser
 from mjviser.conversions import merge_geoms
 
-from core import make_env
+from core import SceneKind, make_env
 
 CART_SIZE = (0.5, 0.3, 0.3)
 """Cart box extents (m): the classic renderer's 50 x 30 px cart at its 100 px/m scale, 0.3 m deep."""
@@ -28,9 +29,10 @@ TRACK_HALF_WIDTH = 2.4
 
 @dataclass(frozen=True, kw_only=True)
 class SceneFrames:
-    """What the scene needs per frame: body poses (MuJoCo) or the CartPole state."""
+    """What the scene needs per frame: body poses (MuJoCo), the CartPole state, or rendered images."""
 
     env_id: str
+    scene: SceneKind
     body_names: tuple[str, ...]
     body_positions: np.ndarray
     """``[F, B, 3]``."""
@@ -38,10 +40,18 @@ class SceneFrames:
     """``[F, B, 4]``."""
     state: np.ndarray
     """``[F, S]``; CartPole: x, x_dot, theta, theta_dot."""
+    images: np.ndarray | None = None
+    """``[F, H, W, 3]`` uint8 for a ``frames`` scene."""
 
     @property
     def num_frames(self) -> int:
         return int(self.state.shape[0])
+
+
+FRAME_HEIGHT = 2.0
+"""Height (m) of the image plane a ``frames`` scene is shown on; its width keeps the frame's aspect."""
+_UPRIGHT = (float(np.cos(np.pi / 4)), float(np.sin(np.pi / 4)), 0.0, 0.0)
+"""+90 degrees about x: the image's plane (local x-y, facing +z) stands in world x-z, facing the -y camera."""
 
 
 class RolloutScene:
@@ -51,11 +61,42 @@ class RolloutScene:
         self.server = server
         self.frames = frames
         self.body_handles: dict[str, viser.SceneNodeHandle] = {}
-        if frames.body_names:
+        self.image_handle: viser.ImageHandle | None = None
+        if frames.scene == "mujoco":
             self._build_mujoco()
-        else:
+        elif frames.scene == "cartpole":
             self._build_cartpole()
+        else:
+            self._build_frames()
         self.show_frame(0)
+
+    def _build_frames(self) -> None:
+        images = self.frames.images
+        if images is None or len(images) != self.frames.num_frames:
+            raise ValueError(f"a frames scene of {self.frames.env_id} needs one image per frame")
+        height, width = images.shape[1:3]
+        plane_width = FRAME_HEIGHT * width / height
+        # A thin grey mat behind the image, so a white frame stands out from viser's white background.
+        self.server.scene.add_box(
+            "/frames_mat",
+            color=(150, 150, 150),
+            dimensions=(plane_width + 0.04, 0.005, FRAME_HEIGHT + 0.04),
+            position=(0.0, 0.01, FRAME_HEIGHT / 2),
+            cast_shadow=False,
+            receive_shadow=False,
+        )
+        self.image_handle = self.server.scene.add_image(
+            "/frames",
+            images[0],
+            render_width=plane_width,
+            render_height=FRAME_HEIGHT,
+            format="jpeg",
+            jpeg_quality=90,
+            wxyz=_UPRIGHT,
+            position=(0.0, 0.0, FRAME_HEIGHT / 2),
+            cast_shadow=False,
+            receive_shadow=False,
+        )
 
     def _build_mujoco(self) -> None:
         env = make_env(self.frames.env_id)
@@ -103,7 +144,7 @@ class RolloutScene:
 
     def body_pose(self, frame: int, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(position, wxyz) the node of ``name`` takes at ``frame``."""
-        if self.frames.body_names:
+        if self.frames.scene == "mujoco":
             index = self.frames.body_names.index(name)
             return (
                 self.frames.body_positions[frame, index],
@@ -121,6 +162,8 @@ class RolloutScene:
         """Pose every body for ``frame`` in one atomic update."""
         frame = int(np.clip(frame, 0, self.frames.num_frames - 1))
         with self.server.atomic():
+            if self.image_handle is not None and self.frames.images is not None:
+                self.image_handle.image = self.frames.images[frame]
             for name, handle in self.body_handles.items():
                 position, wxyz = self.body_pose(frame, name)
                 handle.position = position
@@ -129,16 +172,20 @@ class RolloutScene:
 
 def stage(server: viser.ViserServer, frames: SceneFrames) -> None:
     """A floor grid and an initial camera looking at the bodies' first frame from the side (-y)."""
-    mujoco_scene = bool(frames.body_names)
-    server.scene.add_grid(
-        "/grid",
-        width=20.0,
-        height=20.0,
-        cell_size=0.5,
-        section_size=2.0,
-        position=(0.0, 0.0, 0.002 if mujoco_scene else -CART_SIZE[2] / 2 - 0.01),
-    )
-    if mujoco_scene:
+    mujoco_scene = frames.scene == "mujoco"
+    if frames.scene != "frames":  # a rendered image has its own ground
+        server.scene.add_grid(
+            "/grid",
+            width=20.0,
+            height=20.0,
+            cell_size=0.5,
+            section_size=2.0,
+            position=(0.0, 0.0, 0.002 if mujoco_scene else -CART_SIZE[2] / 2 - 0.01),
+        )
+    if frames.scene == "frames":
+        look_at = (0.0, 0.0, FRAME_HEIGHT / 2)
+        position = (0.0, -1.5 * FRAME_HEIGHT, FRAME_HEIGHT / 2)
+    elif mujoco_scene:
         centre = frames.body_positions[0].mean(axis=0)
         look_at = (float(centre[0]), float(centre[1]), float(max(centre[2], 0.5)))
         position = (look_at[0] + 0.9, look_at[1] - 2.8, look_at[2] + 0.5)

@@ -52,10 +52,12 @@ def viser_client_dir() -> Path | None:
 def scene_frames(data: PolicyRollout) -> SceneFrames:
     return SceneFrames(
         env_id=data.env_id,
+        scene=data.scene,
         body_names=data.body_names,
         body_positions=data.body_positions,
         body_quaternions_wxyz=data.body_quaternions_wxyz,
         state=data.state,
+        images=data.frames,
     )
 
 

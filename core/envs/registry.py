@@ -9,7 +9,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from core.envs.variables import EnvDescription, describe_spaces
+from core.envs.mujoco_variables import is_mujoco_env, mujoco_observation_names
+from core.envs.variables import DOCUMENTED_SCALARS, EnvDescription, describe_spaces
 from core.envs.wrappers import DelayedReward
 
 CONTINUOUS_CARTPOLE_ID = "ContinuousCartPole-v0"
@@ -94,10 +95,16 @@ def make_env(env_id: str, *, delay: int = 0, **kwargs: Any) -> gym.Env[np.ndarra
 
 @functools.cache
 def describe_env(env_id: str) -> EnvDescription:
-    """The variables of ``env_id`` (made once and cached; MuJoCo models take a few ms to build)."""
+    """The variables of ``env_id``, made once and cached (a MuJoCo env named from its model is stepped
+    ``mujoco_variables.SAMPLED_STEPS`` times: 20 ms for Hopper, 0.3 s for Humanoid)."""
     env = make_env(env_id)
     try:
         max_steps = env.spec.max_episode_steps if env.spec is not None else None
-        return describe_spaces(env_id, env.observation_space, env.action_space, max_steps)
+        derived = (
+            mujoco_observation_names(env)
+            if env_id not in DOCUMENTED_SCALARS and is_mujoco_env(env)
+            else None
+        )
+        return describe_spaces(env_id, env.observation_space, env.action_space, max_steps, derived)
     finally:
         env.close()

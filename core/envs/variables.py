@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -54,6 +55,28 @@ class EnvDescription:
             ],
         }
 
+
+RESERVED_NAMES = (
+    *("obs", "action", "next_obs", "t", "done"),
+    *(
+        "abs",
+        "clip",
+        "cos",
+        "exp",
+        "log",
+        "max",
+        "mean",
+        "min",
+        "norm",
+        "rand",
+        "sign",
+        "sin",
+        "sqrt",
+    ),
+    *("sum", "tan", "tanh", "where"),
+)
+"""Names a derived variable may not take: the expression language's variables and functions (a test checks
+this list against ``core.rewards.expression``, which imports this module and so cannot be imported here)."""
 
 _CARTPOLE = (
     ("x", "cart position (m), episode ends beyond +-2.4"),
@@ -133,14 +156,9 @@ _MOUNTAIN_CAR = (
     ("velocity", "car velocity (m/s)"),
 )
 
-_INVERTED_PENDULUM = (
-    ("cart_x", "cart position along the rail (m)"),
-    ("pole_angle", "pole angle from upright (rad), episode ends beyond +-0.2"),
-    ("cart_x_vel", "cart velocity (m/s)"),
-    ("pole_angle_vel", "pole angular velocity (rad/s)"),
-)
-
-# Names from each env's documented observation layout (gymnasium's docs, default keyword arguments).
+# Names from each env's documented observation layout (gymnasium's docs, default keyword arguments). The
+# MuJoCo showcase envs keep these readable names (stored runs and presets use them); every other MuJoCo env is
+# named from its model (core.envs.mujoco_variables).
 DOCUMENTED_SCALARS: dict[str, tuple[tuple[str, str], ...]] = {
     "CartPole-v1": _CARTPOLE,
     "ContinuousCartPole-v0": _CARTPOLE,
@@ -151,8 +169,6 @@ DOCUMENTED_SCALARS: dict[str, tuple[tuple[str, str], ...]] = {
     "Acrobot-v1": _ACROBOT,
     "MountainCar-v0": _MOUNTAIN_CAR,
     "MountainCarContinuous-v0": _MOUNTAIN_CAR,
-    "InvertedPendulum-v5": _INVERTED_PENDULUM,
-    "InvertedPendulum-v4": _INVERTED_PENDULUM,
 }
 
 
@@ -166,13 +182,39 @@ def envs_with_variable(name: str) -> list[str]:
     ]
 
 
+def _scalars_with_fallback(
+    obs_dim: int, derived_names: Sequence[tuple[str, str] | None] | None
+) -> tuple[ScalarVariable, ...]:
+    """``derived_names`` where given, unique and free, ``obs_<i>`` elsewhere."""
+    derived = list(derived_names or [])
+    if len(derived) != obs_dim:
+        derived = [None] * obs_dim
+    taken = {f"obs_{i}" for i in range(obs_dim)} | set(RESERVED_NAMES)
+    scalars = []
+    for i, named in enumerate(derived):
+        if named is not None and named[0] not in taken and f"next_{named[0]}" not in taken:
+            taken.add(named[0])
+            scalars.append(ScalarVariable(name=named[0], index=i, description=named[1]))
+        else:
+            scalars.append(
+                ScalarVariable(name=f"obs_{i}", index=i, description=f"observation component {i}")
+            )
+    return tuple(scalars)
+
+
 def describe_spaces(
     env_id: str,
     observation_space: gym.Space[np.ndarray],
     action_space: gym.Space[np.ndarray],
     max_episode_steps: int | None,
+    derived_names: Sequence[tuple[str, str] | None] | None = None,
 ) -> EnvDescription:
-    """Describe an environment from its spaces; unknown envs get scalars named ``obs_0``, ``obs_1``, ..."""
+    """Describe an environment from its spaces.
+
+    Scalars are named from ``DOCUMENTED_SCALARS`` when the env is there, else from ``derived_names`` (one
+    ``(name, description)`` or None per observation component, e.g. read from a MuJoCo model), and
+    ``obs_<i>`` wherever neither names a component.
+    """
     if not isinstance(observation_space, gym.spaces.Box) or len(observation_space.shape) != 1:
         raise ValueError(
             f"{env_id}: only flat Box observation spaces are supported, got {observation_space}"
@@ -185,10 +227,7 @@ def describe_spaces(
             for i, (name, doc) in enumerate(documented)
         )
     else:
-        scalars = tuple(
-            ScalarVariable(name=f"obs_{i}", index=i, description=f"observation component {i}")
-            for i in range(obs_dim)
-        )
+        scalars = _scalars_with_fallback(obs_dim, derived_names)
     if isinstance(action_space, gym.spaces.Discrete):
         return EnvDescription(
             env_id=env_id,

@@ -137,6 +137,10 @@ class NewRunPage {
     this.stepsInput.addEventListener("input", () => this.scheduleEstimate());
     this.seedInput = h("input", { id: "seed", type: "number", min: "0", step: "1", value: "1" });
     this.delayInput = h("input", { id: "delay", type: "number", min: "0", step: "1", value: "0" });
+    // Where to train (auto: CUDA when the worker has it) and whether a broken helper fails the run.
+    this.deviceInput = h("input", { id: "device", type: "text", value: "auto", list: "device-options", spellcheck: "false" });
+    this.deviceOptions = h("datalist", { id: "device-options" }, ["auto", "cpu", "cuda", "cuda:0"].map((d) => h("option", { value: d })));
+    this.strictInput = h("input", { id: "strict-helpers", type: "checkbox" });
     this.tagsInput = h("input", { id: "tags", type: "text", placeholder: "e.g. sweep-1, baseline" });
     this.notesInput = h("textarea", { id: "notes", rows: "2", placeholder: "What this run is for" });
 
@@ -200,6 +204,14 @@ class NewRunPage {
           h("div", { class: "field-stack" }, field("Steps", this.stepsInput, { hint: "Environment steps to train for." }), this.estimateHint),
           field("Seed", this.seedInput, { hint: "Same seed, same run (on CPU)." }),
           field("Delay", this.delayInput, { hint: "Release the primary reward every n steps (0: none; the paper uses 20)." }),
+        ),
+        h(
+          "div",
+          { class: "field-row" },
+          h("div", { class: "field-stack" }, field("Device", this.deviceInput, { hint: "auto, cpu, cuda or cuda:N (auto: CUDA when the worker has it)." }), this.deviceOptions),
+          field("Strict helpers", this.strictInput, {
+            hint: "Fail the run, saying which helper and why, when a helper is NaN or infinite on more than 1% of steps (otherwise those values count as 0 and the run is flagged).",
+          }),
         ),
         h("div", { class: "field-row" }, field("Tags", this.tagsInput, { hint: "Comma-separated." }), field("Notes", this.notesInput)),
       ),
@@ -349,6 +361,8 @@ class NewRunPage {
     this.stepsInput.value = String(run.total_steps);
     this.seedInput.value = String(run.seed);
     this.delayInput.value = String(run.delay);
+    this.deviceInput.value = run.device || "auto";
+    this.strictInput.checked = Boolean(run.strict_helpers);
     this.tagsInput.value = (run.tags || []).join(", ");
     this.notesInput.value = run.notes || "";
     this.configValues = { ...(run.config || {}) };
@@ -524,6 +538,8 @@ class NewRunPage {
       total_steps: Number(this.stepsInput.value),
       seed: Number(this.seedInput.value),
       delay: Number(this.delayInput.value),
+      device: this.deviceInput.value.trim() || "auto",
+      strict_helpers: this.strictInput.checked,
       config: this.config(),
       tags: this.tagsInput.value
         .split(",")
@@ -561,6 +577,8 @@ class NewRunPage {
       total_steps: [this.stepsInput, "Steps"],
       seed: [this.seedInput, "Seed"],
       delay: [this.delayInput, "Delay"],
+      device: [this.deviceInput, "Device"],
+      strict_helpers: [this.strictInput, "Strict helpers"],
       tags: [this.tagsInput, "Tags"],
       notes: [this.notesInput, "Notes"],
     };
@@ -609,6 +627,14 @@ class NewRunPage {
       }
       messages.push(loc.length ? `${loc.join(".")}: ${item.msg}` : item.msg);
     }
+    // The API checks a run's fields before its helpers, so a refusal for the steps says nothing of a broken
+    // expression; the live check already found it, and it joins the list, so every error shows at once.
+    this.rows.forEach((row, index) => {
+      const mentioned = items.some((item) => item.loc?.[1] === "helpers" && item.loc?.[2] === index);
+      if (mentioned || !row.errorItems?.length) return;
+      const name = row.nameInput.value.trim() || `helper ${index + 1}`;
+      for (const item of row.errorItems) messages.push(`Helper ${name}: ${item.msg}`);
+    });
     setChildren(
       this.submitErrors,
       h("p", { class: "error-title" }, "The run was not started:"),
@@ -789,6 +815,7 @@ class HelperRow {
   }
 
   clearErrors() {
+    this.errorItems = [];
     this.error.hidden = true;
     setChildren(this.error);
     this.textarea.removeAttribute("aria-invalid");
@@ -797,6 +824,7 @@ class HelperRow {
 
   /** Show refusal items under the field and mark [position, end_position) of the first in the text. */
   showErrors(items) {
+    this.errorItems = items;
     const first = items[0];
     const hasSpan = Number.isInteger(first.position);
     this.setStatus("error", "Invalid");

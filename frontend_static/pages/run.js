@@ -9,6 +9,7 @@ import {
   createRollout,
   deleteRun,
   getRollout,
+  getEnv,
   getHelperWeights,
   getRun,
   getRunMetrics,
@@ -195,6 +196,30 @@ class RunPage {
     for (const event of this.buffer.splice(0)) this.onEvent(event);
     this.redraw();
     this.refreshVerdicts();
+    this.describeViewer();
+  }
+
+  /** Say before any rollout how the viewer draws this env; with no scene, the button is off and says why. */
+  async describeViewer() {
+    let viewer;
+    try {
+      ({ viewer } = await getEnv(this.run.env));
+    } catch {
+      return; // the button stays; a refused rollout says why when clicked
+    }
+    if (this.destroyed || !viewer) return;
+    this.viewerScene = viewer.scene;
+    if (viewer.scene === null) {
+      this.viewerButton.disabled = true;
+      this.viewerButton.title = viewer.reason;
+      setChildren(this.rolloutLinks, viewer.reason.charAt(0).toUpperCase() + viewer.reason.slice(1) + ".");
+      this.rolloutLinks.dataset.testid = "no-3d-view";
+      this.rolloutLinks.hidden = false;
+    } else if (viewer.scene === "frames") {
+      this.viewerButton.title =
+        "Roll out the latest checkpoint (seed 0) and watch the frames the env's own renderer draws " +
+        "beside the reward panels, in a new tab";
+    }
   }
 
   ingestMetrics(metrics) {
@@ -724,7 +749,7 @@ class RunPage {
       tab?.close();
       this.showActionError(error);
     } finally {
-      this.viewerButton.disabled = false;
+      this.viewerButton.disabled = this.viewerScene === null;
       this.viewerButton.textContent = VIEWER_LABEL;
     }
   }

@@ -3,6 +3,7 @@
 import pytest
 
 import core
+from tests.service_fixtures import registered_env
 
 pytestmark = pytest.mark.all_stores
 
@@ -137,3 +138,38 @@ def test_a_registered_env_that_cannot_be_used_is_a_422_that_says_why(client):
     response = client.get("/api/envs/Ant-v2")
     assert response.status_code == 422
     assert "cannot be used" in response.json()["detail"]
+
+
+def test_each_env_says_how_the_3d_viewer_draws_it(client):
+    scenes = {
+        env_id: client.get(f"/api/envs/{env_id}").json()["viewer"]
+        for env_id in ("Ant-v5", "InvertedPendulum-v5", "CartPole-v1", "Acrobot-v1", "Pendulum-v1")
+    }
+    assert scenes["Ant-v5"]["scene"] == scenes["InvertedPendulum-v5"]["scene"] == "mujoco"
+    assert scenes["CartPole-v1"]["scene"] == "cartpole"
+    assert scenes["Acrobot-v1"]["scene"] == scenes["Pendulum-v1"]["scene"] == "frames"
+    assert "renderer" in scenes["Acrobot-v1"]["reason"]
+
+
+def test_a_rollout_of_an_env_with_no_3d_view_is_refused_before_it_is_queued(client):
+    with registered_env("Blind-v0"):
+        described = client.get("/api/envs/Blind-v0").json()
+        assert described["viewer"]["scene"] is None
+        assert described["viewer"]["reason"].startswith("no 3D scene for Blind-v0")
+        run = client.post("/api/runs", json={"env": "Blind-v0", "method": "ppo", "total_steps": 64})
+        assert run.status_code == 201, run.text
+        refused = client.post(f"/api/runs/{run.json()['id']}/rollouts", json={})
+        assert refused.status_code == 422
+        assert refused.json()["detail"] == described["viewer"]["reason"]
+        assert client.get(f"/api/runs/{run.json()['id']}/rollouts").json()["count"] == 0
+
+
+def test_a_namespaced_env_id_is_described_and_sampled_by_its_path(client):
+    with registered_env("myorg/Blind-v0"):
+        described = client.get("/api/envs/myorg/Blind-v0")
+        assert described.status_code == 200, described.text
+        assert described.json()["id"] == "myorg/Blind-v0"
+        assert client.get("/api/envs/myorg%2FBlind-v0").json()["id"] == "myorg/Blind-v0"
+        samples = client.get("/api/envs/myorg/Blind-v0/samples", params={"count": 4}).json()
+        assert samples["env"] == "myorg/Blind-v0" and samples["count"] == 4
+        assert client.get("/api/envs/myorg/Blnd-v0").status_code == 404

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import socket
 import time
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -12,31 +11,13 @@ import pytest
 
 import core
 from app.viewer.session import ViewerSession
-from tests.service_fixtures import TINY_CONFIG, wait_until
-
-
-def _train_and_roll_out(run_dir: Path, env_id: str, helpers: tuple[core.HelperSpec, ...]):
-    config = core.make_train_config(
-        env_id=env_id,
-        method="naive",
-        total_steps=128,
-        seed=1,
-        helpers=helpers,
-        hyperparameters=TINY_CONFIG,
-        run_dir=str(run_dir),
-    )
-    checkpoint = None
-    for event in core.train(config):
-        if isinstance(event, core.CheckpointSaved):
-            checkpoint = event.path
-    assert checkpoint is not None
-    return core.rollout_policy(checkpoint, seed=0, max_steps=200)
+from tests.service_fixtures import train_and_roll_out, wait_until
 
 
 @pytest.fixture(scope="module")
 def hopper(tmp_path_factory) -> core.PolicyRollout:
     helpers = (core.HelperSpec(name="upright", expression="-abs(torso_angle)"),)
-    return _train_and_roll_out(tmp_path_factory.mktemp("hopper"), "Hopper-v5", helpers)
+    return train_and_roll_out(tmp_path_factory.mktemp("hopper"), "Hopper-v5", helpers)
 
 
 @pytest.fixture
@@ -116,7 +97,7 @@ def test_reward_panels_one_per_helper_plus_the_totals(session, hopper):
 
 
 def test_cartpole_is_drawn_from_its_state(session, tmp_path):
-    cartpole = _train_and_roll_out(tmp_path, "CartPole-v1", ())
+    cartpole = train_and_roll_out(tmp_path, "CartPole-v1", ())
     session.load(cartpole, autoplay=False)
     assert set(session.scene.body_handles) == {"cart", "pole"}
     frame = session.show_frame(cartpole.num_frames - 1)

@@ -76,3 +76,35 @@ def test_a_refused_run_marks_each_field_and_says_why_in_words(
     page.get_by_role("button", name="Start run").click()
     expect(page).to_have_url(re.compile(r"#/runs/\d+$"))
     assert console.errors == []
+
+
+def test_a_broken_helper_joins_the_list_when_the_api_refuses_the_fields_first(
+    page: Page, live_server, console
+) -> None:
+    console.allowed.append((422, "/api/runs"))
+    console.allowed.append((422, "/api/helper-rewards/validate"))
+    page.goto(live_server.url + "/#/new")
+    page.get_by_label("Expression", exact=True).fill("-abs(theta) +")
+    expect(page.locator(".expr-error-message").first).to_contain_text("syntax error")
+    page.get_by_label("Steps", exact=True).fill("20000000")
+    page.get_by_role("button", name="Start run").click()
+    errors = page.locator(".submit-errors li")
+    expect(errors).to_have_count(2)
+    expect(errors.nth(0)).to_have_text("Steps: at most 10,000,000 (got 20,000,000)")
+    expect(errors.nth(1)).to_contain_text("syntax error")
+    expect(errors.nth(1)).to_contain_text("Helper ")
+    assert console.errors == []
+
+
+def test_the_form_sends_the_device_and_strict_helpers(page: Page, live_server, console) -> None:
+    page.goto(live_server.url + "/#/new")
+    page.get_by_label("Expression", exact=True).fill("-0.1 * (abs(theta) < 0.05)")
+    page.get_by_label("Steps", exact=True).fill("256")
+    page.get_by_label("Device", exact=True).fill("cpu")
+    page.get_by_label("Strict helpers", exact=True).check()
+    page.get_by_role("button", name="Start run").click()
+    expect(page).to_have_url(re.compile(r"#/runs/\d+$"))
+    run_id = int(page.url.rsplit("/", 1)[1])
+    config = live_server.get_json(f"/api/runs/{run_id}")["resolved_config"]
+    assert config["device"] == "cpu" and config["strict_helpers"] is True
+    assert console.errors == []

@@ -49,9 +49,11 @@ def test_cartpole_variables_are_the_documented_ones():
     assert describe_env("Hopper-v5").action_dim == 3
 
 
-def test_unknown_env_ids_get_generic_names_and_unregistered_ones_are_refused():
-    description = describe_env("Reacher-v5")  # no documented names: one generic name per component
-    assert [s.name for s in description.scalars] == [f"obs_{i}" for i in range(10)]
+def test_components_nothing_names_stay_generic_and_unregistered_ids_are_refused():
+    # Reacher's last two components (fingertip minus target) are computed in Python: nothing in its
+    # model names them (tests/core/test_env_variables.py checks the named ones).
+    description = describe_env("Reacher-v5")
+    assert [s.name for s in description.scalars][-2:] == ["obs_8", "obs_9"]
     with pytest.raises(ValueError, match="unknown environment 'NoSuchEnv-v0'"):
         make_env("NoSuchEnv-v0")
 

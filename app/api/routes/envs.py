@@ -23,10 +23,7 @@ MAX_SAMPLES = 2048
 @router.get("")
 def read_envs() -> EnvsPublic:
     """The listed environments: action kind, dimensions and the named variables helper rewards can use."""
-    envs = [
-        EnvPublic.model_validate(core.describe_env(env_id).to_dict())
-        for env_id in core.list_env_ids()
-    ]
+    envs = [env_public(core.describe_env(env_id)) for env_id in core.list_env_ids()]
     return EnvsPublic(data=envs, count=len(envs))
 
 
@@ -42,6 +39,12 @@ _ENV_ERRORS: dict[int | str, dict[str, Any]] = {
         "a query parameter is out of range (``detail`` lists the items).",
     },
 }
+
+
+def env_public(description: core.EnvDescription) -> EnvPublic:
+    support = core.viewer_support(description.env_id)
+    viewer = {"scene": support.scene, "reason": support.reason}
+    return EnvPublic.model_validate(description.to_dict() | {"viewer": viewer})
 
 
 def description_or_error(env_id: str) -> core.EnvDescription:
@@ -63,13 +66,8 @@ def read_registered_env_ids() -> EnvIdsPublic:
     return EnvIdsPublic(data=ids, listed=list(core.list_env_ids()), count=len(ids))
 
 
-@router.get("/{env_id}", responses=_ENV_ERRORS)
-def read_env(env_id: str) -> EnvPublic:
-    """One environment, listed or not: action kind, dimensions, limits and the variables helpers can use."""
-    return EnvPublic.model_validate(description_or_error(env_id).to_dict())
-
-
-@router.get("/{env_id}/samples", responses=_ENV_ERRORS)
+# Ids may hold a namespace ("myorg/MyEnv-v0"): both routes take the id as a path, the longer one first.
+@router.get("/{env_id:path}/samples", responses=_ENV_ERRORS)
 def read_env_samples(
     env_id: str,
     count: Annotated[int, Query(ge=1, le=MAX_SAMPLES, description="Transitions to return.")] = 256,
@@ -96,3 +94,9 @@ def read_env_samples(
         )
     ]
     return EnvSamplesPublic(env=env_id, seed=seed, samples=samples, count=len(samples))
+
+
+@router.get("/{env_id:path}", responses=_ENV_ERRORS)
+def read_env(env_id: str) -> EnvPublic:
+    """One environment, listed or not: action kind, dimensions, limits and the variables helpers can use."""
+    return env_public(description_or_error(env_id))

@@ -17,6 +17,7 @@ from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
 from fastapi.responses import FileResponse, RedirectResponse
 from sqlalchemy.orm import Session
 
+import core
 from app.api.deps import ReadSessionDep, RolloutId, RunId, SessionDep, SettingsDep, run_or_404
 from app.api.openapi import created_response
 from app.checkpoints import (
@@ -127,7 +128,8 @@ def resolve_checkpoint(
         status.HTTP_409_CONFLICT: {"description": "The run has no checkpoint yet."},
         status.HTTP_422_UNPROCESSABLE_CONTENT: {
             "model": ValidationErrorBody,
-            "description": "No checkpoint at that step.",
+            "description": "No checkpoint at that step, or no 3D view for the run's env (``detail`` says "
+            "why, e.g. no MuJoCo model and no rgb_array renderer).",
         },
     },
 )
@@ -146,6 +148,11 @@ def create_rollout(
     """
     with session.begin():
         run = run_or_404(session, run_id)
+        support = core.viewer_support(run.env)
+        if support.scene is None:  # refused before anything is queued
+            raise HTTPException(
+                status_code=status.HTTP_422_UNPROCESSABLE_CONTENT, detail=support.reason
+            )
         step, path = resolve_checkpoint(
             session, run, Path(settings.artifact_root), rollout_in.checkpoint
         )
