@@ -25,6 +25,7 @@ from app.worker.foreground import ForegroundRun
 from app.worker.recording import describe_exception
 from core import (
     EXPERIMENTS,
+    HELPER_NONFINITE_KEY,
     HELPER_WARNING_FRACTION,
     METHODS,
     CheckpointSaved,
@@ -37,6 +38,7 @@ from core import (
     TrainConfig,
     config_from_dict,
     describe_hyperparameters,
+    helper_metric_key,
     helper_verdict,
     list_env_ids,
     make_train_config,
@@ -361,7 +363,8 @@ class _HelperWeightLog:
 
     def observe(self, event: Metrics) -> None:
         for name in self.nonfinite:
-            self.nonfinite[name] += int(event.values.get(f"shaping/helper_nonfinite/{name}", 0))
+            key = helper_metric_key(HELPER_NONFINITE_KEY, name)
+            self.nonfinite[name] += int(event.values.get(key, 0))
         for name, (steps, means, stds) in self.series.items():
             mean = event.values.get(f"shaping/helper_weight_mean/{name}")
             if mean is not None:

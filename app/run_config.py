@@ -130,6 +130,20 @@ def _typed_hyperparameters(method: str, config: Mapping[str, Any]) -> dict[str, 
     return {name: getattr(model, name) for name in config}
 
 
+def device_errors(device: str, *, check_device: bool) -> list[ErrorItem]:
+    """A malformed device, or (``check_device``) one this machine lacks, as 422 items."""
+    try:
+        core.check_device_spec(device)
+    except ValueError as error:
+        return [error_item(["device"], str(error))]
+    if check_device:
+        try:
+            core.resolve_device(device)
+        except ValueError as error:
+            return [error_item(["device"], str(error), "unavailable_device")]
+    return []
+
+
 def validate_run_request(
     *,
     env: str,
@@ -202,15 +216,7 @@ def validate_run_request(
                     )
                 )
 
-    if not core.DEVICE_PATTERN.match(device):
-        errors.append(
-            error_item(["device"], f"device must be auto, cpu, cuda or cuda:N, got {device!r}")
-        )
-    elif check_device:
-        try:
-            core.resolve_device(device)
-        except ValueError as error:
-            errors.append(error_item(["device"], str(error), "unavailable_device"))
+    errors += device_errors(device, check_device=check_device)
 
     normalized: dict[str, Any] = {}
     if method_known:

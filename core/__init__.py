@@ -9,8 +9,10 @@ from core.config import (
     Hyperparameter,
     PPOConfig,
     TrainConfig,
+    check_device_spec,
     config_to_dict,
     describe_hyperparameters,
+    num_rollouts,
 )
 from core.device import describe_device, resolve_device
 from core.envs.registry import (
@@ -23,6 +25,7 @@ from core.envs.registry import (
 )
 from core.envs.variables import EnvDescription
 from core.events import (
+    HELPER_NONFINITE_KEY,
     METRIC_KEYS,
     PER_HELPER_METRIC_KEYS,
     CheckpointSaved,
@@ -91,6 +94,7 @@ __all__ = [
     "DEVICE_PATTERN",
     "EXPERIMENTS",
     "HELPER_FUNCTIONS",
+    "HELPER_NONFINITE_KEY",
     "HELPER_PRESETS",
     "HELPER_WARNING_FRACTION",
     "METHODS",
@@ -131,6 +135,7 @@ __all__ = [
     "TensorBoardWriter",
     "TrainConfig",
     "ViewerSupport",
+    "check_device_spec",
     "checkpoint_resumable",
     "compile_helper_reward",
     "config_from_dict",
@@ -150,6 +155,7 @@ __all__ = [
     "load_shaped_reward",
     "make_env",
     "make_train_config",
+    "num_rollouts",
     "package_versions",
     "read_run_config",
     "registered_env_ids",

@@ -109,6 +109,17 @@ DEVICE_PATTERN = re.compile(r"^(auto|cpu|cuda(:[0-9]{1,3})?)$")
 """The devices a run may ask for (``core.resolve_device`` turns one into a torch device)."""
 
 
+def num_rollouts(total_steps: int, batch_size: int) -> int:
+    """PPO iterations (rollouts of ``batch_size`` steps) a run of ``total_steps`` takes: rounded up, at least 1."""
+    return max(1, -(-total_steps // batch_size))
+
+
+def check_device_spec(spec: str) -> None:
+    """Raises ValueError unless ``spec`` is one of :data:`DEVICE_PATTERN`'s devices (the one message for it)."""
+    if not DEVICE_PATTERN.match(spec):
+        raise ValueError(f"device must be auto, cpu, cuda or cuda:N, got {spec!r}")
+
+
 @dataclass(frozen=True, kw_only=True)
 class HelperSpec:
     """One user helper reward r_h_i: a name and its expression."""
@@ -158,8 +169,7 @@ class TrainConfig:
             raise ValueError(
                 f"checkpoint_every_steps must be >= 0, got {self.checkpoint_every_steps}"
             )
-        if not DEVICE_PATTERN.match(self.device):
-            raise ValueError(f"device must be auto, cpu, cuda or cuda:N, got {self.device!r}")
+        check_device_spec(self.device)
         names = [h.name for h in self.helpers]
         duplicates = sorted({n for n in names if names.count(n) > 1})
         if duplicates:

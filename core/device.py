@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from core.config import DEVICE_PATTERN
+from core.config import check_device_spec
 
 
 def resolve_device(spec: str) -> torch.device:
@@ -16,8 +16,7 @@ def resolve_device(spec: str) -> torch.device:
     Raises:
         ValueError: a malformed spec, or a CUDA device this process cannot use (named, with why).
     """
-    if not DEVICE_PATTERN.match(spec):
-        raise ValueError(f"device must be auto, cpu, cuda or cuda:N, got {spec!r}")
+    check_device_spec(spec)
     if spec == "cpu":
         return torch.device("cpu")
     available = torch.cuda.is_available()

@@ -54,6 +54,9 @@ METRIC_KEYS: tuple[str, ...] = (
 )
 """Every key a Metrics event may carry, apart from the per-helper keys below."""
 
+HELPER_NONFINITE_KEY = "shaping/helper_nonfinite"
+"""Per helper: steps whose value was NaN or infinite (and became 0) in an iteration."""
+
 PER_HELPER_METRIC_KEYS: tuple[str, ...] = (
     "shaping/helper_weight_mean",
     "shaping/helper_weight_std",
@@ -62,7 +65,7 @@ PER_HELPER_METRIC_KEYS: tuple[str, ...] = (
     "shaping/helper_weight_flipped_fraction",
     "shaping/helper_weight_gradient",
     "shaping/helper_reward_mean",
-    "shaping/helper_nonfinite",
+    HELPER_NONFINITE_KEY,
     "shaping/helper_clipped",
 )
 """Per-helper keys, written ``f"{key}/{helper_name}"`` (``shaping/helper_weight_mean/upright``)."""

@@ -61,7 +61,7 @@ HELPER_WEIGHT_KEYS = {
     "p90": "shaping/helper_weight_p90",
     "flipped_fraction": "shaping/helper_weight_flipped_fraction",
 }
-HELPER_NONFINITE_KEY = "shaping/helper_nonfinite"
+HELPER_NONFINITE_KEY = core.HELPER_NONFINITE_KEY
 
 # Core tables of the models, for the statements on the recording path (see record_metrics).
 RUNS = cast(Table, Run.__table__)

@@ -15,11 +15,18 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from core.config import TrainConfig
+from core.config import TrainConfig, num_rollouts
 from core.device import resolve_device
 from core.envs.registry import describe_env, make_env
 from core.envs.variables import EnvDescription
-from core.events import CheckpointSaved, Event, Metrics, RunFinished, helper_metric_key
+from core.events import (
+    HELPER_NONFINITE_KEY,
+    CheckpointSaved,
+    Event,
+    Metrics,
+    RunFinished,
+    helper_metric_key,
+)
 from core.provenance import run_provenance, write_run_config
 from core.rewards.expression import HelperInputs, HelperReward, compile_helper_reward
 from core.rl.checkpoint import load_training_state, save_checkpoint
@@ -49,7 +56,7 @@ def raise_on_nonfinite_helpers(
         ValueError: the first helper with non-finite values in this batch.
     """
     for name in helper_names:
-        count = int(helper_stats.get(helper_metric_key("shaping/helper_nonfinite", name), 0))
+        count = int(helper_stats.get(helper_metric_key(HELPER_NONFINITE_KEY, name), 0))
         if count:
             raise ValueError(
                 f"helper {name!r} was NaN or infinite on {count} of {batch_size} steps in iteration "
@@ -60,7 +67,7 @@ def raise_on_nonfinite_helpers(
 
 def num_iterations(config: TrainConfig) -> int:
     """Rollouts needed to reach ``total_steps`` (rounded up to whole rollouts)."""
-    return max(1, math.ceil(config.total_steps / config.ppo.batch_size))
+    return num_rollouts(config.total_steps, config.ppo.batch_size)
 
 
 def train_with_transform(
@@ -352,7 +359,7 @@ def shaping_batch(
             stats[helper_metric_key("shaping/helper_reward_mean", name)] = float(
                 output.values.mean()
             )
-            stats[helper_metric_key("shaping/helper_nonfinite", name)] = float(output.num_nonfinite)
+            stats[helper_metric_key(HELPER_NONFINITE_KEY, name)] = float(output.num_nonfinite)
             stats[helper_metric_key("shaping/helper_clipped", name)] = float(output.num_clipped)
 
     def tensor(array: np.ndarray, dtype: torch.dtype = torch.float32) -> torch.Tensor:

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from core.config import PPOConfig
+from core.config import PPOConfig, num_rollouts
 from core.envs.variables import EnvDescription
 from core.rl.networks import ActorCritic
 from core.rl.rollout import Rollout
@@ -44,7 +44,7 @@ class TransformContext:
     @property
     def num_iterations(self) -> int:
         """PPO iterations of the run (rollouts, rounded up), for schedules that follow PPO's."""
-        return max(1, -(-self.total_steps // self.ppo.batch_size))
+        return num_rollouts(self.total_steps, self.ppo.batch_size)
 
 
 @dataclass(frozen=True, kw_only=True)

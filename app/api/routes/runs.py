@@ -6,7 +6,6 @@ import asyncio
 import csv
 import io
 import logging
-import math
 import shutil
 import statistics
 from collections import OrderedDict
@@ -110,7 +109,7 @@ def planned_steps(resolved_config: dict[str, Any] | None, total_steps: int) -> i
         return None
     ppo = resolved_config.get("ppo") or {}
     batch = int(ppo.get("num_envs", 1)) * int(ppo.get("num_steps", 1))
-    return max(1, math.ceil(total_steps / batch)) * batch
+    return core.num_rollouts(total_steps, batch) * batch
 
 
 def eta_seconds(run: Run, planned: int | None, summary: dict[str, Any]) -> float | None:
