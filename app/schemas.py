@@ -212,6 +212,9 @@ class HelperRewardValues(BaseModel):
     """One value per sample, exactly what training would use: non-finite values are 0, the rest clipped."""
     num_nonfinite: int
     num_clipped: int
+    broken: bool
+    """NaN or infinite on more than ``core.HELPER_WARNING_FRACTION`` of these samples: a run with it would
+    be announced as broken (or fail, with ``strict_helpers``)."""
 
 
 # --- runs -------------------------------------------------------------------------------------------------
@@ -409,6 +412,8 @@ class RunPublic(BaseModel):
     """The env steps it trains: ``total_steps`` rounded up to whole rollouts (``num_envs * num_steps``)."""
     eta_seconds: float | None = None
     """While it runs: the seconds left at its current speed (null before its first iteration)."""
+    broken_helpers: list[str] = Field(default_factory=list)
+    """Helpers NaN or infinite on more than ``core.HELPER_WARNING_FRACTION`` of the run's steps so far."""
     warnings: list[str] = Field(default_factory=list)
     """What the designer should know about the run, in words: a helper NaN or infinite on more than 1% of
     its steps (those values became 0, so the helper is not the one that was written)."""

@@ -15,7 +15,6 @@ import { drawHistogram } from "../charts.js";
 import { debounce, field, h, setChildren, uid } from "../dom.js";
 import { formatDuration, formatSteps, formatValue } from "../format.js";
 import { histogram } from "../stats.js";
-import { HELPER_WARNING_FRACTION } from "./runs.js";
 
 const VALIDATE_DEBOUNCE_MS = 300;
 const PREVIEW_SAMPLES = 256;
@@ -907,7 +906,7 @@ class HelperRow {
     );
     const extra = [];
     const brokenFraction = result.num_nonfinite / Math.max(1, values.length);
-    if (result.num_nonfinite && brokenFraction <= HELPER_WARNING_FRACTION) extra.push(`${result.num_nonfinite} non-finite (become 0)`);
+    if (result.num_nonfinite && !result.broken) extra.push(`${result.num_nonfinite} non-finite (become 0)`);
     if (result.num_clipped) extra.push(`${result.num_clipped} clipped`);
     setChildren(
       this.previewSummary,
@@ -915,7 +914,7 @@ class HelperRow {
         `${Math.round((100 * nonZero) / Math.max(1, values.length))}% non-zero` +
         (extra.length ? `, ${extra.join(", ")}` : "") +
         ".",
-      brokenFraction > HELPER_WARNING_FRACTION
+      result.broken
         ? h(
             "span",
             { class: "preview-warning", role: "alert" },

@@ -29,9 +29,6 @@ export async function mount(root, { navigate, query }) {
   return () => page.destroy();
 }
 
-/** A helper NaN or infinite on more than this fraction of a run's steps is shown as broken (core's threshold). */
-export const HELPER_WARNING_FRACTION = 0.01;
-
 export function statusBadge(status) {
   return h("span", { class: `badge badge-${status}` }, status);
 }
@@ -239,11 +236,13 @@ class RunsPage {
         this.updateSelection();
       },
     });
-    const broken = run.summary.helper_nonfinite_fraction || {};
+    // The service decides which helpers are broken (core's threshold); the fraction is for the words.
+    const broken = new Set(run.broken_helpers || []);
+    const fractions = run.summary.helper_nonfinite_fraction || {};
     const helpers = run.helpers.length
       ? run.helpers.map((x) => {
-          const fraction = broken[x.name] ?? 0;
-          if (fraction <= HELPER_WARNING_FRACTION) return h("code", { class: "helper-chip", title: x.expression }, x.name);
+          if (!broken.has(x.name)) return h("code", { class: "helper-chip", title: x.expression }, x.name);
+          const fraction = fractions[x.name] ?? 0;
           const why = `${x.name} was NaN or infinite on ${Math.round(100 * fraction)}% of the steps (those values became 0)`;
           return h("code", { class: "helper-chip helper-broken", title: why, "aria-label": `${x.name}: broken, ${why}` }, `⚠ ${x.name}`);
         })

@@ -87,6 +87,22 @@ def test_evaluate_reports_non_finite_values_as_zero_and_counts_them(client):
     ).json()
     assert body["values"] == [0.0, 0.0]
     assert body["num_nonfinite"] == 1
+    assert body["broken"] is True  # 1 of 2 samples is far over core.HELPER_WARNING_FRACTION
+
+
+def test_a_helper_broken_on_at_most_the_threshold_of_the_samples_is_not_broken(client):
+    # One NaN in 101 samples: 0.99 %, just under core.HELPER_WARNING_FRACTION (1 %); two are over it.
+    def body(num_nan):
+        thetas = [-1.0] * num_nan + [1.0] * (101 - num_nan)
+        samples = [
+            {"obs": [0.0, 0.0, th, 0.0], "action": 0, "next_obs": [0.0] * 4} for th in thetas
+        ]
+        return {"env": "CartPole-v1", "expression": "log(theta)", "samples": samples}
+
+    one = client.post("/api/helper-rewards/evaluate", json=body(1)).json()
+    two = client.post("/api/helper-rewards/evaluate", json=body(2)).json()
+    assert (one["num_nonfinite"], one["broken"]) == (1, False)
+    assert (two["num_nonfinite"], two["broken"]) == (2, True)
 
 
 def test_evaluate_takes_continuous_actions_as_vectors(client):

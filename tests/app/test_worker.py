@@ -221,6 +221,8 @@ def test_helper_nan_is_contained_and_reported(batch):
     # Announced: the fraction of the run's steps, and a warning in words (log of a negative angle: about half).
     fraction = run["summary"]["helper_nonfinite_fraction"]["risky"]
     assert fraction == pytest.approx(nonfinite / run["env_steps"]) and 0.2 < fraction < 0.8
+    assert run["broken_helpers"] == ["risky"]
+    assert batch["runs"]["harmful"]["broken_helpers"] == []
     (warning,) = run["warnings"]
     assert f"helper 'risky' was NaN or infinite on {fraction:.0%} of the steps" in warning
     assert batch["runs"]["harmful"]["warnings"] == []

@@ -116,4 +116,5 @@ def evaluate_helper_reward(body: HelperRewardEvaluate) -> HelperRewardValues:
         values=[float(v) for v in np.asarray(output.values)],
         num_nonfinite=int(output.num_nonfinite),
         num_clipped=int(output.num_clipped),
+        broken=int(output.num_nonfinite) > core.HELPER_WARNING_FRACTION * len(body.samples),
     )

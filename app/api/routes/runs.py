@@ -71,14 +71,19 @@ def helper_nonfinite_fractions(summary: dict[str, Any], env_steps: int) -> dict[
     )
 
 
+def broken_helpers(fractions: dict[str, float]) -> list[str]:
+    """The helpers NaN or infinite on more than ``core.HELPER_WARNING_FRACTION`` of the steps."""
+    return [name for name, fraction in fractions.items() if fraction > core.HELPER_WARNING_FRACTION]
+
+
 def run_warnings(fractions: dict[str, float], *, active: bool) -> list[str]:
     """The broken helpers of a run, each in a sentence."""
     so_far = " so far" if active else ""
     return [
-        f"helper {name!r} was NaN or infinite on {fraction:.0%} of the steps{so_far}; those values "
-        "became 0, so it is not the reward that was written (strict_helpers fails such a run instead)"
-        for name, fraction in fractions.items()
-        if fraction > core.HELPER_WARNING_FRACTION
+        f"helper {name!r} was NaN or infinite on {fractions[name]:.0%} of the steps{so_far}; those "
+        "values became 0, so it is not the reward that was written (strict_helpers fails such a run "
+        "instead)"
+        for name in broken_helpers(fractions)
     ]
 
 
@@ -154,6 +159,7 @@ def run_public(run: Run) -> RunPublic:
         provenance=run.provenance,  # type: ignore[arg-type]
         planned_steps=planned,
         eta_seconds=eta_seconds(run, planned, summary),
+        broken_helpers=broken_helpers(fractions),
         warnings=run_warnings(fractions, active=run.status in ACTIVE_STATUSES),
     )
 
