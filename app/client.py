@@ -31,6 +31,7 @@ import httpx
 import numpy as np
 from pydantic import BaseModel
 
+from app.db.models import ACTIVE_STATUSES, TERMINAL_STATUSES
 from app.schemas import (
     CheckpointsPublic,
     EnvSamplesPublic,
@@ -47,7 +48,7 @@ from app.schemas import (
     TransitionSample,
 )
 
-ENDED_STATUSES = frozenset({"finished", "failed", "cancelled", "interrupted"})
+ENDED_STATUSES = frozenset(TERMINAL_STATUSES)
 """Statuses a run does not leave by itself (``interrupted`` and ``failed`` runs can be resumed)."""
 
 Model = TypeVar("Model", bound=BaseModel)
@@ -432,7 +433,7 @@ class Client:
                 last = sweep.status_counts
                 if on_change is not None:
                     on_change(sweep)
-            if sweep.status not in ("queued", "running"):
+            if sweep.status not in ACTIVE_STATUSES:
                 return sweep
             if deadline is not None and time.monotonic() + poll_interval > deadline:
                 raise TimeoutError(f"sweep {sweep_id} still {sweep.status} after {timeout} s")
