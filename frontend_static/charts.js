@@ -1,27 +1,56 @@
 // Line charts on uPlot (vendored, MIT): curves against env steps, each optionally with a faint raw curve
-// underneath and a shaded band (10-90 % of z, mean +- standard error, mean +- std).
+// underneath and a shaded band (10-90 % of z, mean +- standard error, mean +- std); the redraw scheduler and
+// smoothing control the chart pages share; the helper preview's histogram.
 //
-// A chart is given ready-made numbers (smoothing and aggregation happen in stats.js, called by the pages),
-// so it only draws: `chart.setData({x, series: [{label, color, values, faint?, lower?, upper?, scale?}]})`.
+// A chart is given ready-made numbers (smoothing and aggregation happen in stats.js and chartSpecs.js, called by
+// the pages), so it only draws: `chart.setData({x, series: [{label, color, values, faint?, lower?, upper?, scale?}]})`.
+// Its uPlot options come from chartSpecs.js, which node tests without a browser.
 
 import uPlot from "./vendor/uplot/uPlot.esm.js";
+import { PALETTE, plotColumns, plotScales, plotSeries, seriesSignature } from "./chartSpecs.js";
 import { h, setChildren } from "./dom.js";
 import { formatSteps, formatValue } from "./format.js";
 
-export const PALETTE = ["#2563eb", "#ea580c", "#16a34a", "#dc2626", "#9333ea", "#0891b2", "#ca8a04", "#db2777"];
-
-/** `#rrggbb` with an alpha. */
-export function withAlpha(hex, alpha) {
-  const n = parseInt(hex.slice(1), 16);
-  return `rgba(${(n >> 16) & 255}, ${(n >> 8) & 255}, ${n & 255}, ${alpha})`;
+/**
+ * `draw` at the next animation frame, however often this is called before it: a burst of metrics events (or a
+ * dragged slider) redraws once per frame. `schedule.cancel()` drops a pending draw (a page being left).
+ */
+export function scheduleRedraw(draw) {
+  let frame = null;
+  const schedule = () => {
+    if (frame !== null) return;
+    frame = requestAnimationFrame(() => {
+      frame = null;
+      draw();
+    });
+  };
+  schedule.cancel = () => {
+    if (frame !== null) cancelAnimationFrame(frame);
+    frame = null;
+  };
+  return schedule;
 }
 
-const AXIS_STYLE = {
-  stroke: "#6b7280",
-  font: "11px system-ui, -apple-system, 'Segoe UI', Roboto, sans-serif",
-  grid: { stroke: "#eef0f3", width: 1 },
-  ticks: { stroke: "#e5e7eb", width: 1, size: 4 },
-};
+/** The coloured square before a curve's name, in a legend or a table row. */
+export function legendSwatch(color) {
+  return h("span", { class: "legend-swatch", style: { background: color } });
+}
+
+/**
+ * The smoothing control: a 0-0.99 slider and its value beside it. `onInput(weight)` after each move.
+ *
+ * @returns {{input: HTMLInputElement, output: HTMLOutputElement}}
+ */
+export function smoothingSlider(id, weight, onInput) {
+  const input = h("input", { id, type: "range", min: "0", max: "0.99", step: "0.01", value: String(weight) });
+  const output = h("output", { for: id, class: "smoothing-value" }, weight.toFixed(2));
+  input.addEventListener("input", () => {
+    const value = Number(input.value);
+    output.textContent = value.toFixed(2);
+    onInput(value);
+  });
+  return { input, output };
+}
 
 export class LineChart {
   /**
@@ -62,10 +91,8 @@ export class LineChart {
     const hasPoints = data.x.length > 0;
     this.container.dataset.points = String(data.x.length);
     this.empty.hidden = hasPoints;
-    const signature = JSON.stringify(
-      data.series.map((s) => [s.label, s.color, Boolean(s.faint), Boolean(s.lower), s.scale || "y", s.dash || null]),
-    );
-    const columns = this.columns(data);
+    const signature = seriesSignature(data.series);
+    const columns = plotColumns(data);
     if (!this.plot || signature !== this.signature) {
       this.signature = signature;
       this.build(data, columns);
@@ -74,57 +101,11 @@ export class LineChart {
     }
   }
 
-  columns(data) {
-    const columns = [data.x];
-    for (const s of data.series) {
-      if (s.faint) columns.push(s.faint);
-      columns.push(s.values);
-      if (s.lower) columns.push(s.lower, s.upper);
-    }
-    return columns;
-  }
-
   build(data, columns) {
     if (this.plot) this.plot.destroy();
-    const series = [{ label: this.options.xLabel || "env steps" }];
-    const bands = [];
-    const mainIndex = [];
-    for (const s of data.series) {
-      const scale = s.scale || "y";
-      // No markers on curves, except while a curve has too few points to draw a line.
-      const base = { scale, spanGaps: true, points: { show: (u) => u.data[0].length < 3, size: 5 } };
-      if (s.faint) series.push({ ...base, label: `${s.label} (raw)`, stroke: withAlpha(s.color, 0.22), width: 1 });
-      mainIndex.push(series.length);
-      series.push({ ...base, label: s.label, stroke: s.color, width: s.width ?? 1.75, dash: s.dash });
-      if (s.lower) {
-        const lo = series.length;
-        series.push({ ...base, label: `${s.label} lower`, stroke: "rgba(0,0,0,0)", width: 0 });
-        series.push({ ...base, label: `${s.label} upper`, stroke: "rgba(0,0,0,0)", width: 0 });
-        bands.push({ series: [lo + 1, lo], fill: withAlpha(s.color, 0.16) });
-      }
-    }
+    const { series, bands, mainIndex } = plotSeries(data.series, this.options.xLabel || "env steps");
     this.mainIndex = mainIndex;
-    const leftRange = this.options.leftRange;
-    const scales = {
-      x: { time: false },
-      y: leftRange ? { range: (_u, min, max) => [leftRange.min ?? min, leftRange.max ?? max] } : { auto: true },
-    };
-    const axes = [
-      { ...AXIS_STYLE, values: (_u, ticks) => ticks.map(formatSteps), size: 34 },
-      { ...AXIS_STYLE, values: (_u, ticks) => ticks.map((t) => formatValue(t, 3)), size: 56 },
-    ];
-    if (this.options.rightScale) {
-      const r = this.options.rightScale;
-      scales.y2 = r.min === undefined && r.max === undefined ? { auto: true } : { range: (_u, min, max) => [r.min ?? min, r.max ?? max] };
-      axes.push({
-        ...AXIS_STYLE,
-        scale: "y2",
-        side: 1,
-        grid: { show: false },
-        size: 44,
-        values: (_u, ticks) => ticks.map((t) => formatValue(t, 2)),
-      });
-    }
+    const { scales, axes } = plotScales({ leftRange: this.options.leftRange, rightScale: this.options.rightScale });
     const chart = this;
     const opts = {
       width: Math.max(200, this.plotHost.clientWidth || this.container.clientWidth || 400),
@@ -157,14 +138,7 @@ export class LineChart {
       this.legend,
       data.series
         .filter((s) => !s.hideInLegend)
-        .map((s) =>
-          h(
-            "span",
-            { class: "legend-item" },
-            h("span", { class: "legend-swatch", style: { background: s.color } }),
-            s.label,
-          ),
-        ),
+        .map((s) => h("span", { class: "legend-item" }, legendSwatch(s.color), s.label)),
     );
   }
 

@@ -24,6 +24,11 @@ export function formatValue(value, digits = 4) {
   return Number(value.toPrecision(digits)).toString();
 }
 
+/** A helper weight z to two decimals with a true minus sign: -0.824 -> "−0.82". */
+export function formatWeight(value) {
+  return value.toFixed(2).replace("-", "−");
+}
+
 /** "3 min ago", "2 h ago", or the date for older times. */
 export function formatRelativeTime(iso, now = Date.now()) {
   if (!iso) return "–";

@@ -62,15 +62,17 @@ export function alignSeries(seriesList) {
   );
   if (same) return { x: Array.from(first), ys: seriesList.map((s) => Array.from(s.values)) };
   const x = unionSorted(seriesList.map((s) => s.steps));
-  const ys = seriesList.map((s) => {
-    const out = new Array(x.length).fill(null);
-    let j = 0;
-    for (let i = 0; i < x.length && j < s.steps.length; i++) {
-      if (s.steps[j] === x[i]) out[i] = s.values[j++];
-    }
-    return out;
-  });
-  return { x, ys };
+  return { x, ys: seriesList.map((s) => placeOnGrid(x, s.steps, s.values)) };
+}
+
+/** `values` (at sorted `steps`, every one of them in the sorted `grid`) spread over `grid`, null elsewhere. */
+export function placeOnGrid(grid, steps, values) {
+  const out = new Array(grid.length).fill(null);
+  let j = 0;
+  for (let i = 0; i < grid.length && j < steps.length; i++) {
+    if (steps[j] === grid[i]) out[i] = values[j++];
+  }
+  return out;
 }
 
 /** The sorted union of sorted number arrays, without duplicates. */

@@ -4,10 +4,11 @@
 
 import { cancelSweep, getHelperWeights, getRun, getRunMetrics, getSweep, listRuns, listSweeps } from "../api.js";
 import { getDefaultsByMethod } from "../catalog.js";
-import { LineChart, PALETTE, withAlpha } from "../charts.js";
+import { LineChart, legendSwatch, scheduleRedraw, smoothingSlider } from "../charts.js";
+import { compareChartData, groupColor } from "../chartSpecs.js";
 import { field, h, setChildren } from "../dom.js";
 import { events } from "../events.js";
-import { formatValue } from "../format.js";
+import { formatValue, formatWeight } from "../format.js";
 import {
   aggregateSeries,
   debiasedEma,
@@ -18,9 +19,8 @@ import {
   meanAndStandardError,
   normalizedAreaUnderCurve,
   seedAgreement,
-  unionSorted,
 } from "../stats.js";
-import { statusBadge } from "./runs.js";
+import { statusBadge, verdictBadge } from "./runs.js";
 
 const BASE_KEYS = ["env", "method", "helpers", "delay", "total_steps"];
 const METRICS = [
@@ -127,7 +127,7 @@ class ComparePage {
     this.series = new Map(); // run id -> {steps, values}
     this.loaded = false;
     this.destroyed = false;
-    this.frame = null;
+    this.scheduleRedraw = scheduleRedraw(() => this.redraw());
     this.verdicts = new Map(); // run id -> {byHelper: Map(name -> verdict), bands}
     this.verdictTimer = null;
     this.unsubscribe = events.subscribe((event) => this.onEvent(event));
@@ -209,9 +209,14 @@ class ComparePage {
     this.redraw();
   }
 
+  /** The helpers' names over all the runs compared, each once. */
+  helperNames() {
+    return [...new Set(this.runs.flatMap((r) => r.helpers.map((x) => x.name)))];
+  }
+
   metricOptions() {
     const options = [...METRICS];
-    const helperNames = [...new Set(this.runs.flatMap((r) => r.helpers.map((x) => x.name)))];
+    const helperNames = this.helperNames();
     for (const name of helperNames) {
       options.push([`shaping/helper_weight_mean/${name}`, `Helper weight z mean: ${name}`]);
       options.push([`shaping/helper_weight_flipped_fraction/${name}`, `Fraction flipped: ${name}`]);
@@ -227,14 +232,11 @@ class ComparePage {
       this.syncUrl();
       this.loadMetric();
     });
-    this.smoothingInput = h("input", { id: "compare-smoothing", type: "range", min: "0", max: "0.99", step: "0.01", value: String(this.smoothing) });
-    this.smoothingValue = h("output", { class: "smoothing-value" }, this.smoothing.toFixed(2));
-    this.smoothingInput.addEventListener("input", () => {
-      this.smoothing = Number(this.smoothingInput.value);
-      this.smoothingValue.textContent = this.smoothing.toFixed(2);
+    const smoothing = smoothingSlider("compare-smoothing", this.smoothing, (weight) => {
+      this.smoothing = weight;
       this.scheduleRedraw();
     });
-    this.smoothingInput.addEventListener("change", () => this.syncUrl());
+    smoothing.input.addEventListener("change", () => this.syncUrl());
     this.statisticSelect = h(
       "select",
       { id: "compare-statistic" },
@@ -286,7 +288,7 @@ class ComparePage {
         { class: "card compare-controls" },
         field("Metric", this.metricSelect),
         h("fieldset", { class: "group-by" }, h("legend", {}, "Group by"), h("div", { class: "check-list" }, groupBoxes)),
-        h("div", { class: "field" }, h("label", { for: "compare-smoothing" }, "Smoothing"), h("div", { class: "inline" }, this.smoothingInput, this.smoothingValue)),
+        h("div", { class: "field" }, h("label", { for: "compare-smoothing" }, "Smoothing"), h("div", { class: "inline" }, smoothing.input, smoothing.output)),
         h("div", { class: "field" }, h("label", { class: "check", for: "compare-individual" }, this.showRunsBox, " Show individual runs")),
         field("Statistic", this.statisticSelect),
       ),
@@ -386,14 +388,6 @@ class ComparePage {
     this.scheduleRedraw();
   }
 
-  scheduleRedraw() {
-    if (this.frame !== null) return;
-    this.frame = requestAnimationFrame(() => {
-      this.frame = null;
-      this.redraw();
-    });
-  }
-
   redraw() {
     if (this.destroyed) return;
     const label = this.metricOptions().find(([k]) => k === this.metric)?.[1] || this.metric;
@@ -404,7 +398,7 @@ class ComparePage {
     const summaries = [];
     const perRun = [];
     groups.forEach((group, g) => {
-      const color = PALETTE[g % PALETTE.length];
+      const color = groupColor(g);
       const curves = group.runs.map((run) => {
         const s = this.series.get(run.id) || { steps: [], values: [] };
         return { run, steps: s.steps, raw: s.values, smooth: debiasedEma(s.values, w) };
@@ -425,46 +419,11 @@ class ComparePage {
       });
       curves.forEach((c, i) => perRun.push({ run: c.run, group, color, final: finals[i], auc: aucs[i], points: c.steps.length }));
     });
-    this.drawChart(lines);
+    this.chart.setData(compareChartData(lines, { showRuns: this.showRuns }));
     this.renderSummary(summaries);
     this.renderVerdicts(groups);
     this.renderRuns(perRun);
     this.renderSweepStatus();
-  }
-
-  drawChart(lines) {
-    // One x axis for everything: the union of the groups' grids and (when shown) the runs' own steps.
-    const inputs = [];
-    for (const line of lines) {
-      inputs.push({ kind: "group", line, steps: line.agg.steps });
-      if (this.showRuns && line.curves.length > 1) {
-        for (const c of line.curves) inputs.push({ kind: "run", line, curve: c, steps: c.steps });
-      }
-    }
-    const x = unionSorted(inputs.map((i) => i.steps));
-    const place = (steps, values) => {
-      const out = new Array(x.length).fill(null);
-      let j = 0;
-      for (let i = 0; i < x.length && j < steps.length; i++) if (x[i] === steps[j]) out[i] = values[j++];
-      return out;
-    };
-    const series = [];
-    for (const input of inputs) {
-      if (input.kind === "run") {
-        series.push({ label: `run ${input.curve.run.id}`, color: withAlpha(input.line.color, 0.45), values: place(input.steps, input.curve.smooth), width: 1, hideInLegend: true });
-      } else {
-        const { agg } = input.line;
-        series.push({
-          label: `${input.line.group.label} (n=${input.line.curves.length})`,
-          color: input.line.color,
-          values: place(agg.steps, agg.mean),
-          lower: place(agg.steps, agg.lower),
-          upper: place(agg.steps, agg.upper),
-          width: 2,
-        });
-      }
-    }
-    this.chart.setData({ x, series });
   }
 
   renderSummary(summaries) {
@@ -501,7 +460,7 @@ class ComparePage {
             h(
               "tr",
               {},
-              h("td", {}, h("span", { class: "legend-swatch", style: { background: s.color } }), " ", s.group.label),
+              h("td", {}, legendSwatch(s.color), " ", s.group.label),
               h("td", { class: "numeric" }, String(s.group.runs.length)),
               h("td", {}, s.seeds.join(", ")),
               h("td", { class: "numeric" }, pm(s.final)),
@@ -523,7 +482,7 @@ class ComparePage {
 
   /** Per group and helper: the consensus of its seeds (band of their mean z̄) and how many seeds agree. */
   renderVerdicts(groups) {
-    const helperNames = [...new Set(this.runs.flatMap((r) => r.helpers.map((x) => x.name)))];
+    const helperNames = this.helperNames();
     if (!helperNames.length) return;
     const rule = [...this.verdicts.values()][0]?.bands;
     const cell = (group, name) => {
@@ -531,14 +490,13 @@ class ComparePage {
       const bands = group.runs.map((run) => this.verdicts.get(run.id)?.bands).find(Boolean);
       const agreement = bands ? seedAgreement(verdicts, bands) : null;
       if (!agreement) return h("td", { class: "muted" }, "–");
-      const weight = (value) => value.toFixed(2).replace("-", "−");
       const spread = agreement.seeds > 1 ? ` ± ${agreement.standardError.toFixed(2)}` : "";
       return h(
         "td",
         { class: "verdict-cell", dataset: { verdict: agreement.verdict } },
-        h("span", { class: `verdict-badge verdict-badge-${agreement.verdict}` }, agreement.verdict),
+        verdictBadge(agreement.verdict),
         ` ${agreement.agreeing}/${agreement.seeds} seeds`,
-        h("span", { class: "muted small" }, ` · z̄ ${weight(agreement.weight)}${spread}`),
+        h("span", { class: "muted small" }, ` · z̄ ${formatWeight(agreement.weight)}${spread}`),
       );
     };
     setChildren(
@@ -547,7 +505,7 @@ class ComparePage {
         "table",
         { class: "data-table verdict-table" },
         h("thead", {}, h("tr", {}, h("th", { scope: "col" }, "Group"), helperNames.map((name) => h("th", { scope: "col" }, name)))),
-        h("tbody", {}, groups.map((group, g) => h("tr", {}, h("td", {}, h("span", { class: "legend-swatch", style: { background: PALETTE[g % PALETTE.length] } }), " ", group.label), helperNames.map((name) => cell(group, name))))),
+        h("tbody", {}, groups.map((group, g) => h("tr", {}, h("td", {}, legendSwatch(groupColor(g)), " ", group.label), helperNames.map((name) => cell(group, name))))),
       ),
       h(
         "p",
@@ -583,7 +541,7 @@ class ComparePage {
               {},
               h("td", {}, h("a", { href: `#/runs/${r.run.id}` }, `Run ${r.run.id}`)),
               h("td", {}, statusBadge(r.run.status)),
-              h("td", {}, h("span", { class: "legend-swatch", style: { background: r.color } }), " ", r.group.label),
+              h("td", {}, legendSwatch(r.color), " ", r.group.label),
               h("td", {}, String(r.run.seed)),
               h("td", { class: "numeric" }, String(r.points)),
               h("td", { class: "numeric" }, formatValue(r.final)),
@@ -599,7 +557,7 @@ class ComparePage {
     this.destroyed = true;
     this.unsubscribe();
     clearTimeout(this.verdictTimer);
-    if (this.frame !== null) cancelAnimationFrame(this.frame);
+    this.scheduleRedraw.cancel();
     if (this.chart) this.chart.destroy();
   }
 }

@@ -1,23 +1,13 @@
 // New run: pick an environment, a method (or a preset of the paper), write helper rewards with live
 // validation and a value preview, set the budget and any hyperparameter, and press "Start run".
 
-import {
-  ApiError,
-  createRun,
-  estimateRun,
-  evaluateHelperReward,
-  getEnvSamples,
-  listHelperFunctions,
-  validateHelperReward,
-} from "../api.js";
+import { ApiError, createRun, estimateRun, listHelperFunctions } from "../api.js";
 import { describeEnv, getEnvs, getMethods, getPresets, getRegisteredEnvIds } from "../catalog.js";
-import { drawHistogram } from "../charts.js";
-import { debounce, field, h, setChildren, uid } from "../dom.js";
-import { formatDuration, formatSteps, formatValue } from "../format.js";
-import { histogram } from "../stats.js";
+import { debounce, field, h, setChildren } from "../dom.js";
+import { formatDuration, formatSteps } from "../format.js";
+import { HelperRow, previewSamples } from "./helperRow.js";
+import { HyperparameterForm } from "./hyperparameterForm.js";
 
-const VALIDATE_DEBOUNCE_MS = 300;
-const PREVIEW_SAMPLES = 256;
 const DEFAULT_HELPER = { name: "upright", expression: "" };
 
 export async function mount(root, { navigate, query }) {
@@ -38,9 +28,7 @@ class NewRunPage {
     this.navigate = navigate;
     this.rows = [];
     this.lastFocusedRow = null;
-    this.samplesByEnv = new Map();
-    this.previewUnavailable = null; // a message once the server is known to lack the samples endpoint
-    this.configValues = {}; // hyperparameter name -> value typed by the user or set by a preset
+    this.samplesFor = previewSamples();
     this.destroyed = false;
     this.render();
     this.addRow(DEFAULT_HELPER);
@@ -143,19 +131,7 @@ class NewRunPage {
     this.tagsInput = h("input", { id: "tags", type: "text", placeholder: "e.g. sweep-1, baseline" });
     this.notesInput = h("textarea", { id: "notes", rows: "2", placeholder: "What this run is for" });
 
-    this.advancedHost = h("div", { class: "advanced-groups" });
-    this.advanced = h(
-      "details",
-      { class: "card advanced" },
-      h("summary", {}, h("span", { class: "card-title" }, "Advanced: every hyperparameter"), h("span", { class: "summary-count" })),
-      h(
-        "p",
-        { class: "card-intro" },
-        "Defaults are PPO's (CleanRL / Stable-Baselines3) and the method's own. Only values you change are sent.",
-      ),
-      this.advancedHost,
-      h("button", { type: "button", class: "btn btn-link", onclick: () => this.resetAdvanced() }, "Reset all to defaults"),
-    );
+    this.hyperparameters = new HyperparameterForm();
 
     this.submitErrors = h("div", { class: "submit-errors", role: "alert" });
     this.submitButton = h("button", { type: "submit", class: "btn btn-primary btn-large" }, "Start run");
@@ -214,7 +190,7 @@ class NewRunPage {
         ),
         h("div", { class: "field-row" }, field("Tags", this.tagsInput, { hint: "Comma-separated." }), field("Notes", this.notesInput)),
       ),
-      this.advanced,
+      this.hyperparameters.el,
       h("div", { class: "submit-bar" }, this.submitErrors, this.submitButton),
     );
 
@@ -347,7 +323,7 @@ class NewRunPage {
     const usesHelpers = method ? method.uses_helpers : true;
     this.helpersNote.hidden = usesHelpers;
     this.helpersNote.textContent = usesHelpers ? "" : `${method.id} trains on the primary reward only: helpers are stored with the run but not used.`;
-    this.renderAdvanced();
+    this.hyperparameters.render(method);
   }
 
   applyPreset(presetId) {
@@ -364,7 +340,7 @@ class NewRunPage {
     this.strictInput.checked = Boolean(run.strict_helpers);
     this.tagsInput.value = (run.tags || []).join(", ");
     this.notesInput.value = run.notes || "";
-    this.configValues = { ...(run.config || {}) };
+    this.hyperparameters.setValues(run.config || {});
     for (const row of [...this.rows]) row.remove();
     this.rows = [];
     const helpers = run.helpers.length ? run.helpers : [DEFAULT_HELPER];
@@ -381,7 +357,12 @@ class NewRunPage {
   }
 
   addRow(helper, focus = false) {
-    const row = new HelperRow(this, helper);
+    const row = new HelperRow(helper, {
+      env: () => this.env,
+      samplesFor: this.samplesFor,
+      onRemove: (r) => this.removeRow(r),
+      onFocus: (r) => (this.lastFocusedRow = r),
+    });
     this.rows.push(row);
     this.rowsHost.append(row.el);
     this.renumberRows();
@@ -399,134 +380,6 @@ class NewRunPage {
     this.rows.forEach((row, i) => row.setIndex(i));
   }
 
-  /** Real transitions of the env for the preview, fetched once per env (null when the server has none). */
-  samplesFor(env) {
-    if (!this.samplesByEnv.has(env)) {
-      const promise = getEnvSamples(env, { count: PREVIEW_SAMPLES })
-        .then((r) => r.samples)
-        .catch((error) => {
-          this.samplesByEnv.delete(env);
-          if (error instanceof ApiError && error.status === 404) {
-            this.previewUnavailable =
-              "Preview unavailable: this server does not serve sample transitions yet (GET /api/envs/{id}/samples).";
-            return null;
-          }
-          throw error;
-        });
-      this.samplesByEnv.set(env, promise);
-    }
-    return this.samplesByEnv.get(env);
-  }
-
-  // --- hyperparameters ----------------------------------------------------------------------------------
-
-  renderAdvanced() {
-    const method = this.method;
-    this.advancedInputs = new Map();
-    if (!method) {
-      setChildren(this.advancedHost);
-      return;
-    }
-    const groups = new Map();
-    for (const p of method.hyperparameters) {
-      if (!groups.has(p.group)) groups.set(p.group, []);
-      groups.get(p.group).push(p);
-    }
-    setChildren(
-      this.advancedHost,
-      [...groups].map(([group, params]) =>
-        h(
-          "fieldset",
-          { class: "hp-group" },
-          h("legend", {}, group === "ppo" ? "PPO" : `${group} (method)`),
-          h("div", { class: "hp-grid" }, params.map((p) => this.hyperparameterField(p))),
-        ),
-      ),
-    );
-    this.updateAdvancedCount();
-  }
-
-  hyperparameterField(param) {
-    const id = `hp-${param.name}`;
-    const literal = /^Literal\[(.*)\]$/.exec(param.type);
-    const current = Object.hasOwn(this.configValues, param.name) ? this.configValues[param.name] : param.default;
-    let control;
-    let read;
-    if (param.type === "bool") {
-      control = h("input", { id, type: "checkbox", checked: Boolean(current) });
-      read = () => control.checked;
-    } else if (literal) {
-      const options = literal[1].split(",").map((s) => s.trim().replace(/^['"]|['"]$/g, ""));
-      control = h("select", { id }, options.map((o) => h("option", { value: o }, o)));
-      control.value = String(current);
-      read = () => control.value;
-    } else if (param.type === "int" || param.type === "float" || param.type === "float | None" || param.type === "int | None") {
-      const nullable = param.type.endsWith("| None");
-      control = h("input", {
-        id,
-        type: "number",
-        step: param.type.startsWith("int") ? "1" : "any",
-        value: current === null || current === undefined ? "" : String(current),
-        placeholder: nullable ? "None" : "",
-      });
-      read = () => {
-        if (control.value.trim() === "") return nullable ? null : param.default;
-        const n = Number(control.value);
-        return Number.isFinite(n) ? n : control.value;
-      };
-    } else if (param.type.startsWith("tuple[int")) {
-      control = h("input", { id, type: "text", value: Array.isArray(current) ? current.join(", ") : String(current ?? "") });
-      read = () =>
-        control.value
-          .split(",")
-          .map((s) => s.trim())
-          .filter(Boolean)
-          .map((s) => (Number.isFinite(Number(s)) ? Number(s) : s));
-    } else {
-      control = h("input", { id, type: "text", value: current === null || current === undefined ? "" : String(current) });
-      read = () => (control.value === "" && param.default === null ? null : control.value);
-    }
-    const error = h("p", { class: "field-error", id: `${id}-error`, hidden: true });
-    const wrapper = h(
-      "div",
-      { class: "field hp-field" },
-      h("label", { for: id }, h("code", {}, param.name)),
-      control,
-      h("p", { class: "field-hint", id: `${id}-hint` }, param.doc, " ", h("span", { class: "hp-default" }, `Default: ${formatDefault(param.default)}`)),
-      error,
-    );
-    control.setAttribute("aria-describedby", `${id}-hint ${id}-error`);
-    const isChanged = () => JSON.stringify(read()) !== JSON.stringify(param.default);
-    const onChange = () => {
-      if (isChanged()) this.configValues[param.name] = read();
-      else delete this.configValues[param.name];
-      wrapper.classList.toggle("changed", isChanged());
-      error.hidden = true;
-      this.updateAdvancedCount();
-    };
-    control.addEventListener("input", onChange);
-    control.addEventListener("change", onChange);
-    wrapper.classList.toggle("changed", isChanged());
-    this.advancedInputs.set(param.name, { control, read, isChanged, error, wrapper, param });
-    return wrapper;
-  }
-
-  updateAdvancedCount() {
-    const changed = [...this.advancedInputs.values()].filter((i) => i.isChanged()).length;
-    this.advanced.querySelector(".summary-count").textContent = changed ? `${changed} changed` : "all defaults";
-  }
-
-  resetAdvanced() {
-    this.configValues = {};
-    this.renderAdvanced();
-  }
-
-  config() {
-    const config = {};
-    for (const [name, input] of this.advancedInputs) if (input.isChanged()) config[name] = input.read();
-    return config;
-  }
-
   // --- submit -------------------------------------------------------------------------------------------
 
   body() {
@@ -539,7 +392,7 @@ class NewRunPage {
       delay: Number(this.delayInput.value),
       device: this.deviceInput.value.trim() || "auto",
       strict_helpers: this.strictInput.checked,
-      config: this.config(),
+      config: this.hyperparameters.config(),
       tags: this.tagsInput.value
         .split(",")
         .map((t) => t.trim())
@@ -552,7 +405,7 @@ class NewRunPage {
     event.preventDefault();
     setChildren(this.submitErrors);
     this.clearFieldErrors();
-    for (const input of this.advancedInputs.values()) input.error.hidden = true;
+    this.hyperparameters.clearErrors();
     this.submitButton.disabled = true;
     this.submitButton.textContent = "Starting…";
     try {
@@ -618,11 +471,8 @@ class NewRunPage {
         const row = this.rows[loc[1]];
         if (loc[2] === "expression") row.showErrors([item]);
         else row.showNameError(item.msg);
-      } else if (loc[0] === "config" && this.advancedInputs.has(loc[1])) {
-        const input = this.advancedInputs.get(loc[1]);
-        input.error.textContent = item.msg;
-        input.error.hidden = false;
-        this.advanced.open = true;
+      } else if (loc[0] === "config") {
+        this.hyperparameters.showError(loc[1], item.msg);
       }
       messages.push(loc.length ? `${loc.join(".")}: ${item.msg}` : item.msg);
     }
@@ -674,271 +524,4 @@ export function inWords(item) {
     default:
       return item.msg;
   }
-}
-
-function formatDefault(value) {
-  if (value === null || value === undefined) return "None";
-  if (Array.isArray(value)) return value.join(", ");
-  return String(value);
-}
-
-/** One helper: name, expression editor with the error marked in place, and the value preview. */
-class HelperRow {
-  constructor(page, { name, expression }) {
-    this.page = page;
-    this.sequence = 0;
-    this.controller = null;
-    this.destroyed = false;
-    const id = uid("helper");
-    this.nameInput = h("input", { id: `${id}-name`, type: "text", value: name, autocomplete: "off", spellcheck: "false" });
-    this.nameError = h("p", { class: "field-error", id: `${id}-name-error`, hidden: true });
-    this.nameInput.setAttribute("aria-describedby", this.nameError.id);
-    this.nameInput.addEventListener("input", () => (this.nameError.hidden = true));
-    this.textarea = h("textarea", {
-      id: `${id}-expression`,
-      class: "expr-input",
-      rows: "2",
-      spellcheck: "false",
-      autocomplete: "off",
-      autocapitalize: "off",
-      placeholder: "e.g. -0.1 * (abs(theta) < 0.05)",
-    });
-    this.textarea.value = expression;
-    this.mirror = h("div", { class: "expr-mirror", "aria-hidden": "true" });
-    this.error = h("div", { class: "field-error expr-error", id: `${id}-error`, hidden: true });
-    this.status = h("span", { class: "expr-status", id: `${id}-status`, role: "status" });
-    this.textarea.setAttribute("aria-describedby", `${this.error.id} ${this.status.id}`);
-    this.previewCanvas = h("canvas", { class: "preview-canvas", role: "img", "aria-label": "Histogram of the helper's values" });
-    this.previewSummary = h("p", { class: "preview-summary muted small" });
-    this.previewRange = h("div", { class: "preview-range small muted" });
-    this.preview = h(
-      "div",
-      { class: "preview", hidden: true },
-      h("div", { class: "preview-title" }, "Preview on a random rollout"),
-      this.previewCanvas,
-      this.previewRange,
-      this.previewSummary,
-    );
-    this.removeButton = h("button", { type: "button", class: "btn btn-icon", onclick: () => page.removeRow(this) }, "Remove");
-    this.label = h("span", { class: "helper-index" });
-    this.el = h(
-      "div",
-      { class: "helper-row" },
-      h(
-        "div",
-        { class: "helper-row-head" },
-        this.label,
-        h("div", { class: "field helper-name-field" }, h("label", { for: this.nameInput.id }, "Helper name"), this.nameInput, this.nameError),
-        this.removeButton,
-      ),
-      h(
-        "div",
-        { class: "field" },
-        h("div", { class: "label-row" }, h("label", { for: this.textarea.id }, "Expression"), this.status),
-        h("div", { class: "expr-editor" }, this.mirror, this.textarea),
-        this.error,
-      ),
-      this.preview,
-    );
-    this.validateSoon = debounce(() => this.validate(), VALIDATE_DEBOUNCE_MS);
-    this.textarea.addEventListener("input", () => {
-      this.renderMirror(null);
-      this.scheduleValidation();
-    });
-    this.textarea.addEventListener("scroll", () => (this.mirror.scrollTop = this.textarea.scrollTop));
-    this.textarea.addEventListener("focus", () => (page.lastFocusedRow = this));
-    this.renderMirror(null);
-  }
-
-  setIndex(index) {
-    this.index = index;
-    this.label.textContent = String(index + 1);
-    this.removeButton.setAttribute("aria-label", `Remove helper ${index + 1}`);
-  }
-
-  insert(text) {
-    const ta = this.textarea;
-    const start = ta.selectionStart ?? ta.value.length;
-    const end = ta.selectionEnd ?? ta.value.length;
-    ta.value = ta.value.slice(0, start) + text + ta.value.slice(end);
-    ta.focus();
-    ta.selectionStart = ta.selectionEnd = start + text.length;
-    ta.dispatchEvent(new Event("input"));
-  }
-
-  scheduleValidation(delay = VALIDATE_DEBOUNCE_MS) {
-    this.sequence++;
-    if (this.controller) this.controller.abort();
-    if (!this.textarea.value.trim()) {
-      this.validateSoon.cancel();
-      this.setStatus("", "");
-      this.clearErrors();
-      this.preview.hidden = true;
-      return;
-    }
-    this.setStatus("checking", "Checking…");
-    if (delay === 0) {
-      this.validateSoon.cancel();
-      this.validate();
-    } else {
-      this.validateSoon();
-    }
-  }
-
-  setStatus(state, text) {
-    this.status.dataset.state = state;
-    this.status.textContent = text;
-  }
-
-  async validate() {
-    const sequence = ++this.sequence;
-    const expression = this.textarea.value;
-    const env = this.page.env;
-    if (!expression.trim()) return;
-    this.controller = new AbortController();
-    try {
-      await validateHelperReward(env, expression, { signal: this.controller.signal });
-      if (sequence !== this.sequence || this.destroyed) return;
-      this.clearErrors();
-      this.setStatus("ok", "Valid");
-      this.updatePreview(env, expression, sequence);
-    } catch (error) {
-      if (error.name === "AbortError" || sequence !== this.sequence || this.destroyed) return;
-      if (error instanceof ApiError && error.status === 422) {
-        this.showErrors(error.items);
-      } else {
-        this.setStatus("", "");
-        this.showErrors([{ msg: `Could not check the expression: ${error.message}` }]);
-      }
-    }
-  }
-
-  clearErrors() {
-    this.errorItems = [];
-    this.error.hidden = true;
-    setChildren(this.error);
-    this.textarea.removeAttribute("aria-invalid");
-    this.renderMirror(null);
-  }
-
-  /** Show refusal items under the field and mark [position, end_position) of the first in the text. */
-  showErrors(items) {
-    this.errorItems = items;
-    const first = items[0];
-    const hasSpan = Number.isInteger(first.position);
-    this.setStatus("error", "Invalid");
-    this.textarea.setAttribute("aria-invalid", "true");
-    this.preview.hidden = true;
-    const text = this.textarea.value;
-    const start = hasSpan ? Math.min(first.position, text.length) : null;
-    const end = hasSpan ? Math.max(start, Math.min(first.end_position ?? start, text.length)) : null;
-    this.renderMirror(hasSpan ? [start, end] : null);
-    setChildren(
-      this.error,
-      items.map((item) => h("p", { class: "expr-error-message" }, item.msg)),
-      hasSpan ? h("p", { class: "expr-error-where" }, spanLabel(text, start, end)) : null,
-    );
-    this.error.hidden = false;
-  }
-
-  showNameError(message) {
-    this.nameError.textContent = message;
-    this.nameError.hidden = false;
-  }
-
-  /** The mirror behind the transparent textarea: the same text, with the offending characters in a <mark>. */
-  renderMirror(span) {
-    const text = this.textarea.value;
-    if (!span) {
-      setChildren(this.mirror, text, "\n");
-      return;
-    }
-    const [start, end] = span;
-    const marked = end > start ? text.slice(start, end) : "\u00a0";
-    setChildren(
-      this.mirror,
-      text.slice(0, start),
-      h("mark", { class: "expr-error-span" }, marked),
-      text.slice(end > start ? end : start),
-      "\n",
-    );
-  }
-
-  async updatePreview(env, expression, sequence) {
-    const page = this.page;
-    try {
-      const samples = await page.samplesFor(env);
-      if (sequence !== this.sequence || this.destroyed) return;
-      this.preview.hidden = false;
-      if (!samples) {
-        this.previewCanvas.hidden = true;
-        this.previewRange.replaceChildren();
-        this.previewSummary.textContent = page.previewUnavailable;
-        return;
-      }
-      const result = await evaluateHelperReward(env, expression, samples);
-      if (sequence !== this.sequence || this.destroyed) return;
-      this.showPreview(result, samples.length);
-    } catch (error) {
-      if (sequence !== this.sequence || this.destroyed) return;
-      this.preview.hidden = false;
-      this.previewCanvas.hidden = true;
-      this.previewRange.replaceChildren();
-      this.previewSummary.textContent = `Preview failed: ${error.message}`;
-    }
-  }
-
-  showPreview(result, count) {
-    const values = result.values;
-    const hist = histogram(values, 24);
-    this.previewCanvas.hidden = false;
-    drawHistogram(this.previewCanvas, hist);
-    const mean = values.reduce((a, b) => a + b, 0) / Math.max(1, values.length);
-    const nonZero = values.filter((v) => v !== 0).length;
-    this.previewCanvas.setAttribute(
-      "aria-label",
-      `Histogram of ${values.length} helper values from ${formatValue(hist.min)} to ${formatValue(hist.max)}`,
-    );
-    setChildren(
-      this.previewRange,
-      h("span", {}, formatValue(hist.min)),
-      h("span", {}, formatValue(hist.max)),
-    );
-    const extra = [];
-    const brokenFraction = result.num_nonfinite / Math.max(1, values.length);
-    if (result.num_nonfinite && !result.broken) extra.push(`${result.num_nonfinite} non-finite (become 0)`);
-    if (result.num_clipped) extra.push(`${result.num_clipped} clipped`);
-    setChildren(
-      this.previewSummary,
-      `${count} transitions under random actions: mean ${formatValue(mean)}, ` +
-        `${Math.round((100 * nonZero) / Math.max(1, values.length))}% non-zero` +
-        (extra.length ? `, ${extra.join(", ")}` : "") +
-        ".",
-      result.broken
-        ? h(
-            "span",
-            { class: "preview-warning", role: "alert" },
-            ` ⚠ NaN or infinite on ${Math.round(100 * brokenFraction)}% of these transitions: those values become 0, so the agent would not train on what you wrote.`,
-          )
-        : null,
-    );
-    this.preview.dataset.ready = "true";
-  }
-
-  remove() {
-    this.destroy();
-    this.el.remove();
-  }
-
-  destroy() {
-    this.destroyed = true;
-    this.validateSoon.cancel();
-    if (this.controller) this.controller.abort();
-  }
-}
-
-function spanLabel(text, start, end) {
-  if (end <= start) return start >= text.length ? "At the end of the expression." : `At character ${start + 1}.`;
-  if (end - start === 1) return `At character ${start + 1}: “${text.slice(start, end)}”.`;
-  return `Characters ${start + 1}–${end}: “${text.slice(start, end)}”.`;
 }

@@ -18,16 +18,15 @@ import {
   updateRun,
 } from "../api.js";
 import { getDefaultsByMethod } from "../catalog.js";
-import { LineChart, PALETTE } from "../charts.js";
+import { LineChart, scheduleRedraw, smoothingSlider } from "../charts.js";
+import { PRIMARY_RETURN, runChartData, runChartSpecs, specKeys } from "../chartSpecs.js";
 import { field, h, setChildren } from "../dom.js";
 import { events } from "../events.js";
-import { formatDateTime, formatDuration, formatSteps, formatValue } from "../format.js";
-import { alignSeries, debiasedEma } from "../stats.js";
-import { progressBar, statusBadge } from "./runs.js";
+import { formatDateTime, formatDuration, formatSteps, formatValue, formatWeight } from "../format.js";
+import { progressBar, statusBadge, verdictBadge } from "./runs.js";
 
 const SMOOTHING_KEY = "rewardlab.smoothing";
 const ACTIVE = new Set(["queued", "running"]);
-const PRIMARY = "rollout/episode_return";
 const ROLLOUT_POLL_MS = 250;
 const VERDICT_REFRESH_MS = 5000;
 const VERDICT_WORDS = {
@@ -45,107 +44,6 @@ export async function mount(root, { params, navigate }) {
   return () => page.destroy();
 }
 
-/** The charts of a run page: which metric keys each draws, and how. */
-function chartSpecs(helperNames) {
-  const specs = [
-    {
-      id: "return",
-      title: "Return",
-      subtitle: "Primary return (true, undelayed) and the shaped return the agent trained on",
-      wide: true,
-      always: true,
-      height: 260,
-      series: [
-        { key: PRIMARY, label: "primary return", color: PALETTE[0] },
-        { key: "rollout/shaped_return", label: "shaped return", color: PALETTE[1] },
-      ],
-    },
-  ];
-  helperNames.forEach((name, i) => {
-    specs.push({
-      id: `helper-${name}`,
-      helper: name,
-      title: `Helper weight z: ${name}`,
-      subtitle: "Mean over states, 10-90 % band; dashed: fraction of states where z < 0 (flipped), right axis",
-      rightScale: { min: 0, max: 1 },
-      series: [
-        {
-          key: `shaping/helper_weight_mean/${name}`,
-          lower: `shaping/helper_weight_p10/${name}`,
-          upper: `shaping/helper_weight_p90/${name}`,
-          label: "z mean",
-          color: PALETTE[(i + 2) % PALETTE.length],
-        },
-        {
-          key: `shaping/helper_weight_flipped_fraction/${name}`,
-          label: "flipped fraction",
-          color: PALETTE[3],
-          scale: "y2",
-          dash: [5, 4],
-          faintless: true,
-        },
-      ],
-    });
-  });
-  if (helperNames.length) {
-    specs.push({
-      id: "helper-rewards",
-      title: "Helper rewards r_h",
-      subtitle: "Mean helper value per step, before weighting",
-      series: helperNames.map((name, i) => ({
-        key: `shaping/helper_reward_mean/${name}`,
-        label: name,
-        color: PALETTE[(i + 2) % PALETTE.length],
-      })),
-    });
-  }
-  specs.push(
-    {
-      id: "gamma",
-      title: "Learned discount γ_φ",
-      series: [{ key: "shaping/learned_gamma", label: "γ_φ", color: PALETTE[4] }],
-    },
-    {
-      id: "bonus",
-      title: "Bonus reward f_φ",
-      subtitle: "Mean, with ± one standard deviation",
-      series: [
-        { key: "shaping/bonus_reward_mean", std: "shaping/bonus_reward_std", label: "f mean", color: PALETTE[5] },
-      ],
-    },
-    {
-      id: "policy-loss",
-      title: "Policy loss",
-      series: [{ key: "train/policy_loss", label: "policy loss", color: PALETTE[0] }],
-    },
-    {
-      id: "value-loss",
-      title: "Value loss",
-      series: [{ key: "train/value_loss", label: "value loss", color: PALETTE[1] }],
-    },
-    {
-      id: "entropy",
-      title: "Entropy and approximate KL",
-      subtitle: "KL on the right axis",
-      rightScale: {},
-      series: [
-        { key: "train/entropy", label: "entropy", color: PALETTE[2] },
-        { key: "train/approx_kl", label: "approx. KL", color: PALETTE[6], scale: "y2" },
-      ],
-    },
-    {
-      id: "sps",
-      title: "Steps per second",
-      series: [{ key: "time/steps_per_second", label: "steps/s", color: PALETTE[7] }],
-    },
-  );
-  return specs;
-}
-
-function specKeys(spec) {
-  return spec.series.flatMap((s) => [s.key, s.lower, s.upper, s.std].filter(Boolean));
-}
-
 class RunPage {
   constructor(root, runId, navigate) {
     this.root = root;
@@ -156,7 +54,7 @@ class RunPage {
     this.buffer = [];
     this.loaded = false;
     this.charts = new Map();
-    this.frame = null;
+    this.scheduleRedraw = scheduleRedraw(() => this.redraw());
     this.destroyed = false;
     this.smoothing = readSmoothing();
     this.verdictHosts = new Map();
@@ -173,7 +71,7 @@ class RunPage {
     try {
       [run, defaults] = await Promise.all([getRun(this.runId), getDefaultsByMethod()]);
       // Only the series the charts draw (not the per-episode ones, nor diagnostics no chart shows).
-      const keys = chartSpecs(run.helpers.map((x) => x.name)).flatMap(specKeys);
+      const keys = runChartSpecs(run.helpers.map((x) => x.name)).flatMap(specKeys);
       metrics = await getRunMetrics(this.runId, { keys });
     } catch (error) {
       if (error instanceof ApiError && error.status === 404) {
@@ -294,17 +192,14 @@ class RunPage {
     this.warningBox = h("div", { class: "run-warning", role: "alert", hidden: true, "data-testid": "run-warnings" });
     this.statsHost = h("dl", { class: "stat-strip" });
 
-    this.smoothingInput = h("input", { id: "smoothing", type: "range", min: "0", max: "0.99", step: "0.01", value: String(this.smoothing) });
-    this.smoothingValue = h("output", { for: "smoothing", class: "smoothing-value" }, this.smoothing.toFixed(2));
-    this.smoothingInput.addEventListener("input", () => {
-      this.smoothing = Number(this.smoothingInput.value);
-      this.smoothingValue.textContent = this.smoothing.toFixed(2);
-      writeSmoothing(this.smoothing);
+    const smoothing = smoothingSlider("smoothing", this.smoothing, (weight) => {
+      this.smoothing = weight;
+      writeSmoothing(weight);
       this.scheduleRedraw();
     });
 
     this.chartGrid = h("div", { class: "chart-grid" });
-    this.specs = chartSpecs(run.helpers.map((x) => x.name));
+    this.specs = runChartSpecs(run.helpers.map((x) => x.name));
     for (const spec of this.specs) {
       const body = h("div", { class: "chart-body" });
       const verdictHost = spec.helper ? h("div", { class: "verdict-host", dataset: { verdict: spec.helper }, role: "status" }) : null;
@@ -387,8 +282,8 @@ class RunPage {
         "div",
         { class: "toolbar" },
         h("label", { for: "smoothing" }, "Smoothing"),
-        this.smoothingInput,
-        this.smoothingValue,
+        smoothing.input,
+        smoothing.output,
         h("span", { class: "muted small" }, "de-biased EMA (TensorBoard's); raw curves faint underneath · drag to zoom, double-click to reset"),
       ),
       this.chartGrid,
@@ -550,7 +445,7 @@ class RunPage {
           iteration: data.iteration,
           summary: {
             ...this.run.summary,
-            latest_return: data.values[PRIMARY] ?? this.run.summary.latest_return,
+            latest_return: data.values[PRIMARY_RETURN] ?? this.run.summary.latest_return,
             steps_per_second: data.values["time/steps_per_second"] ?? this.run.summary.steps_per_second,
             elapsed_seconds: data.values["time/elapsed_seconds"] ?? this.run.summary.elapsed_seconds,
             episodes: (this.run.summary.episodes ?? 0) + (data.episodes || []).length,
@@ -653,46 +548,13 @@ class RunPage {
     }
   }
 
-  scheduleRedraw() {
-    if (this.frame !== null) return;
-    this.frame = requestAnimationFrame(() => {
-      this.frame = null;
-      this.redraw();
-    });
-  }
-
   redraw() {
     if (this.destroyed) return;
-    const w = this.smoothing;
     for (const { spec, chart, card } of this.charts.values()) {
-      const present = spec.series.filter((s) => this.series.get(s.key)?.steps.length);
-      if (!present.length) {
-        card.hidden = !spec.always;
-        if (spec.always) chart.setData({ x: [], series: [] });
-        continue;
-      }
-      card.hidden = false;
-      const keys = specKeys(spec).filter((k) => this.series.has(k));
-      const aligned = alignSeries(keys.map((k) => this.series.get(k)));
-      const column = (key) => (key && keys.includes(key) ? aligned.ys[keys.indexOf(key)] : null);
-      const series = present.map((s) => {
-        const raw = column(s.key);
-        const out = { label: s.label, color: s.color, scale: s.scale, dash: s.dash, values: debiasedEma(raw, w) };
-        if (w > 0 && !s.faintless) out.faint = raw;
-        const lower = column(s.lower);
-        const upper = column(s.upper);
-        const std = column(s.std);
-        if (lower && upper) {
-          out.lower = debiasedEma(lower, w);
-          out.upper = debiasedEma(upper, w);
-        } else if (std) {
-          const sd = debiasedEma(std, w);
-          out.lower = out.values.map((v, i) => (v === null || sd[i] === null ? null : v - sd[i]));
-          out.upper = out.values.map((v, i) => (v === null || sd[i] === null ? null : v + sd[i]));
-        }
-        return out;
-      });
-      chart.setData({ x: aligned.x, series });
+      const data = runChartData(spec, this.series, this.smoothing);
+      card.hidden = !data && !spec.always;
+      if (data) chart.setData(data);
+      else if (spec.always) chart.setData({ x: [], series: [] });
     }
   }
 
@@ -808,7 +670,7 @@ class RunPage {
     this.unsubscribe();
     clearTimeout(this.refreshTimer);
     clearTimeout(this.verdictTimer);
-    if (this.frame !== null) cancelAnimationFrame(this.frame);
+    this.scheduleRedraw.cancel();
     for (const { chart } of this.charts.values()) chart.destroy();
     if (this.deleteDialog?.open) this.deleteDialog.close();
   }
@@ -825,12 +687,11 @@ function verdictLine(verdict, { final, learns_helper_weights: learns, fixed_help
     return h("p", { class: "verdict verdict-none muted small" }, text);
   }
   const [low, high] = verdict.interval;
-  const weight = (value) => value.toFixed(2).replace("-", "−");
   return h(
     "p",
     { class: `verdict verdict-${verdict.verdict}`, title: VERDICT_WORDS[verdict.verdict] },
-    h("span", { class: `verdict-badge verdict-badge-${verdict.verdict}` }, verdict.verdict),
-    h("span", { class: "verdict-weight" }, ` z̄ ${weight(verdict.weight)} [${weight(low)}, ${weight(high)}]`),
+    verdictBadge(verdict.verdict),
+    h("span", { class: "verdict-weight" }, ` z̄ ${formatWeight(verdict.weight)} [${formatWeight(low)}, ${formatWeight(high)}]`),
     h(
       "span",
       { class: "muted small" },

@@ -33,6 +33,11 @@ export function statusBadge(status) {
   return h("span", { class: `badge badge-${status}` }, status);
 }
 
+/** A helper's verdict (keep, fade or flip) as the coloured badge the run and compare pages show. */
+export function verdictBadge(verdict) {
+  return h("span", { class: `verdict-badge verdict-badge-${verdict}` }, verdict);
+}
+
 export function progressBar(run) {
   const fraction = Math.min(1, run.env_steps / Math.max(1, run.total_steps));
   const percent = Math.round(fraction * 100);

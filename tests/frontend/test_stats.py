@@ -1,49 +1,23 @@
 """The dashboard's numeric JavaScript (frontend_static/stats.js) against known values, run by node.
 
-Each test sends calls to ``call_stats.mjs`` (which imports the ES module as the browser does) and compares
+Each test sends calls to ``call_module.mjs`` (which imports the ES module as the browser does) and compares
 the results with hand-computed numbers or with a numpy reference of the same formula.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import shutil
-import subprocess
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
-NODE = shutil.which("node") or "/usr/bin/node"
-CALLER = Path(__file__).with_name("call_stats.mjs")
-
-
-def _decode(value: Any) -> Any:
-    if isinstance(value, str) and value in ("NaN", "Infinity", "-Infinity"):
-        return float(value.replace("Infinity", "inf"))
-    if isinstance(value, list):
-        return [_decode(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _decode(v) for k, v in value.items()}
-    return value
+from tests.frontend.node_module import call_module
 
 
 def call(*calls: tuple[str, list[Any]]) -> list[Any]:
     """Results of ``stats.<name>(*args)`` for each call (NaN and infinities decoded)."""
-    if not Path(NODE).exists():
-        pytest.fail("node is needed to test the dashboard's JavaScript (apt-get install nodejs)")
-    done = subprocess.run(
-        [NODE, str(CALLER)],
-        input=json.dumps([[name, args] for name, args in calls]),
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr
-    return _decode(json.loads(done.stdout))
+    return call_module("stats.js", *calls)
 
 
 def one(name: str, *args: Any) -> Any:
@@ -352,3 +326,11 @@ def test_iqm_interval_matches_core_within_resampling_noise():
     assert one("iqmInterval", values, {"replicates": 500}) == one(
         "iqmInterval", values, {"replicates": 500}
     )
+
+
+# --- alignment --------------------------------------------------------------------------------------------
+
+
+def test_place_on_grid_puts_each_value_at_its_step_and_null_elsewhere():
+    assert one("placeOnGrid", [0, 5, 10, 20], [5, 20], [7.0, 8.0]) == [None, 7, None, 8]
+    assert one("placeOnGrid", [0, 5], [], []) == [None, None]
