@@ -7,7 +7,8 @@ from pathlib import Path
 
 from sqlalchemy.orm import Session
 
-from app.db import crud
+from app.db.crud.metrics import read_metric_points
+from app.db.crud.runs import read_checkpoints
 from app.db.models import Run
 
 BEST_METRIC = "rollout/episode_return"
@@ -21,7 +22,7 @@ def run_folder(run: Run, runs_dir: Path) -> Path:
 def available_checkpoints(session: Session, run: Run, runs_dir: Path) -> dict[int, str]:
     """``env_steps -> path`` of the run's checkpoints whose file exists: the recorded ones, and any
     ``checkpoints/step_XXXXXXXXX.pt`` in the run's folder (a run recorded without its events, say)."""
-    found = dict(crud.read_checkpoints(session=session, run_id=run.id))
+    found = dict(read_checkpoints(session=session, run_id=run.id))
     folder = run_folder(run, runs_dir) / "checkpoints"
     if folder.is_dir():
         for path in folder.glob("step_*.pt"):
@@ -34,7 +35,7 @@ def available_checkpoints(session: Session, run: Run, runs_dir: Path) -> dict[in
 
 def returns_at_checkpoints(session: Session, run: Run, steps: list[int]) -> list[float | None]:
     """For each checkpoint step, the last ``rollout/episode_return`` logged at or before it (None if none)."""
-    points = crud.read_metric_points(session=session, run_id=run.id, key=BEST_METRIC)
+    points = read_metric_points(session=session, run_id=run.id, key=BEST_METRIC)
     point_steps = [s for s, _ in points]
     found: list[float | None] = []
     for step in steps:

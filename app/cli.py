@@ -16,17 +16,19 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from sqlalchemy.exc import SQLAlchemyError
 from tqdm import tqdm
 
 from app.cli_export import add_evaluate_parser, add_export_parser
 from app.cli_sweep import add_sweep_parser
 from app.config import Settings
+from app.db.schema import SchemaError
+from app.run_summary import broken_helpers, helper_nonfinite_fractions
 from app.worker.foreground import ForegroundRun
 from app.worker.recording import describe_exception
 from core import (
     EXPERIMENTS,
     HELPER_NONFINITE_KEY,
-    HELPER_WARNING_FRACTION,
     METHODS,
     CheckpointSaved,
     HelperSpec,
@@ -136,7 +138,7 @@ def _add_train_parser(commands: Any) -> None:
         default=0,
         help="save a checkpoint every N env steps (0 = only at the end)",
     )
-    groups = [("ppo", PPOConfig, "PPO hyperparameters")]
+    groups: list[tuple[str, type, str]] = [("ppo", PPOConfig, "PPO hyperparameters")]
     groups += [
         (spec.id, spec.config_cls, f"{spec.id} hyperparameters")
         for spec in METHODS.values()
@@ -318,6 +320,7 @@ def _run_train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
             print(f"interrupted at {env_steps} env steps")
             return 130
         except Exception as error:
+            # Whatever ended the run is recorded as its failure, then re-raised.
             events.close()
             if store is not None:
                 store.end("failed", error=describe_exception(error))
@@ -387,11 +390,11 @@ class _HelperWeightLog:
 
     def warning_lines(self, *, env_steps: int) -> list[str]:
         """``warning: helper risky was NaN or infinite on 49% of the steps ...`` per broken helper."""
+        fractions = helper_nonfinite_fractions(self.nonfinite, env_steps)
         return [
-            f"warning: helper {name} was NaN or infinite on {count / env_steps:.0%} of the steps; "
+            f"warning: helper {name} was NaN or infinite on {fractions[name]:.0%} of the steps; "
             "those values became 0 (--strict-helpers fails such a run instead)"
-            for name, count in self.nonfinite.items()
-            if env_steps and count / env_steps > HELPER_WARNING_FRACTION
+            for name in broken_helpers(fractions)
         ]
 
 
@@ -463,9 +466,9 @@ def _open_store(
             tags=tags,
             notes=notes,
         )
-    except (
-        Exception
-    ) as error:  # training is what was asked for; a broken store only loses the record
+    except (SQLAlchemyError, SchemaError, OSError, ImportError, ValueError) as error:
+        # A store that cannot be reached, opened or upgraded, or a URL make_engine refuses: training is what
+        # was asked for, and a broken store only loses the record.
         print(
             f"warning: not recording this run in {settings.database_url}: {error}", file=sys.stderr
         )
@@ -686,6 +689,7 @@ def _run_reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) ->
             print(f"interrupted; finished runs are kept in {args.out}/{experiment.name}/runs")
             return 130
         except Exception as error:
+            # Whatever ended the run is recorded as its failure, then re-raised.
             progress.close()
             recorder.stop("failed", describe_exception(error))
             raise

@@ -12,7 +12,8 @@ from sqlalchemy.orm import Session
 
 from app.checkpoints import available_checkpoints, choose_checkpoint, returns_at_checkpoints
 from app.config import Settings
-from app.db import crud
+from app.db.crud.metrics import read_metric_series
+from app.db.crud.runs import read_run
 from app.db.engine import make_engine, read_only
 from app.db.models import Run
 from core import TensorBoardWriter, evaluate_policy, export_bundle
@@ -105,7 +106,7 @@ def _run_export(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
 
 def _export_tensorboard(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
     with _stored_run(args, parser) as (session, run, _):
-        series = crud.read_metric_series(session=session, run_id=run.id)
+        series = read_metric_series(session=session, run_id=run.id)
         description = (
             f"run {run.id}: {run.method} on {run.env}, seed {run.seed}, {run.total_steps:,} steps, "
             f"status {run.status}; helpers: "
@@ -129,7 +130,7 @@ def _stored_run(
     engine = make_engine(settings.database_url, pool_size=1)
     try:
         with Session(read_only(engine)) as session:
-            run = crud.read_run(session=session, run_id=args.run_id)
+            run = read_run(session=session, run_id=args.run_id)
             if run is None:
                 parser.error(f"no run {args.run_id} in the store {settings.database_url}")
             yield session, run, settings

@@ -82,7 +82,8 @@ class Settings(BaseSettings):
     """Start the 3D viewer (one viser server on 127.0.0.1) with the service; false skips it (tests, headless)."""
     event_retention_s: float = Field(default=600.0, ge=0)
     """How long the event log keeps ``metrics`` events (and a deleted run's events) for streams to replay;
-    older metric points are read from ``GET /api/runs/{id}/metrics`` (see :func:`app.db.crud.prune_events`)."""
+    older metric points are read from ``GET /api/runs/{id}/metrics``
+    (see :func:`app.db.crud.events.prune_events`)."""
     event_prune_interval_s: float = Field(default=60.0, gt=0)
     """How often the service applies the event retention."""
     resume_interrupted: bool = False

@@ -21,7 +21,9 @@ from app.api.errors import install_error_handlers
 from app.api.openapi import install_openapi, operation_id
 from app.api.routes.runs import RunListCache
 from app.config import Settings, get_settings
-from app.db import crud
+from app.db.crud.events import prune_events
+from app.db.crud.queue import resume_interrupted_runs
+from app.db.crud.rollouts import fail_unfinished_rollouts
 from app.db.engine import make_engine
 from app.db.schema import upgrade_schema
 from app.viewer.session import ViewerSession, viser_client_dir
@@ -58,18 +60,21 @@ def find_frontend_dir() -> Path:
 
 
 async def apply_event_retention(engine: Engine, settings: Settings) -> None:
-    """Prune the event log every ``event_prune_interval_s`` (:func:`app.db.crud.prune_events`)."""
+    """Prune the event log every ``event_prune_interval_s`` (:func:`app.db.crud.events.prune_events`)."""
 
     def prune() -> None:
         with Session(engine) as session, session.begin():
-            pruned = crud.prune_events(session=session, retain_s=settings.event_retention_s)
+            pruned = prune_events(session=session, retain_s=settings.event_retention_s)
         if pruned:
             logger.debug("pruned %d events past their retention", pruned)
 
     while True:
         try:
             await run_in_threadpool(prune)
-        except Exception:  # a locked or briefly unreachable store: the next round tries again
+        except Exception:
+            # Broad on purpose: a locked or briefly unreachable store is expected, and nothing awaits
+            # this task, so anything escaping it would end the pruning for good, unseen. Logged; the next
+            # round tries again.
             logger.exception("pruning the event log failed")
         await asyncio.sleep(settings.event_prune_interval_s)
 
@@ -105,7 +110,7 @@ def create_app(settings: Settings | None = None, *, runner: Runner | None = None
                     "run %d marked %s at start-up: %s", ended.run_id, ended.status, ended.reason
                 )
             resumed = (
-                crud.resume_interrupted_runs(
+                resume_interrupted_runs(
                     session=session, checkpoint_usable=core.checkpoint_resumable
                 )
                 if settings.resume_interrupted
@@ -117,7 +122,7 @@ def create_app(settings: Settings | None = None, *, runner: Runner | None = None
                     resumption.run.id,
                     resumption.from_step,
                 )
-            failed = crud.fail_unfinished_rollouts(
+            failed = fail_unfinished_rollouts(
                 session=session, reason="the service stopped before the rollout was ready"
             )
             if failed:

@@ -68,8 +68,10 @@ def describe_env_or_error(env_id: str) -> core.EnvDescription | str:
         return core.unknown_env_message(env_id)  # with its "did you mean", and the listed ids once
     try:
         return core.describe_env(env_id)
-    except Exception as error:
-        # (gymnasium raises many kinds) is the user's 422, with the reason
+    except ValueError as error:
+        # core.make_env turns what a registered env raises when it is made (gymnasium's errors, a missing
+        # module or asset) into ValueError, as core does for spaces it cannot describe: the user's 422.
+        # Anything else is a bug, a 500.
         return f"environment {env_id!r} cannot be used: {error}"
 
 
@@ -224,7 +226,8 @@ def validate_run_request(
         errors += config_errors
     train_config = None
     if not errors:
-        # Cross-field rules (e.g. num_minibatches divides num_envs * num_steps) live in core's dataclasses.
+        # Cross-field rules (e.g. num_minibatches divides num_envs * num_steps) live in core's dataclasses,
+        # which refuse a value with ValueError; the types were checked above, so a TypeError here is a bug.
         try:
             train_config = build_train_config(
                 env=env,
@@ -238,7 +241,7 @@ def validate_run_request(
                 device=device,
                 strict_helpers=strict_helpers,
             )
-        except (ValueError, TypeError) as error:
+        except ValueError as error:
             errors.append(error_item(["config"], str(error)))
     if errors or train_config is None:
         raise RunValidationError(errors)
@@ -296,7 +299,7 @@ def stored_train_config(
 ) -> core.TrainConfig:
     """What a stored run trains: its resolved config, saving checkpoints into ``run_dir``.
 
-    ``request`` (:func:`app.db.crud.train_config_fields`) rebuilds the config of a run stored before the
+    ``request`` (:func:`app.db.crud.runs.train_config_fields`) rebuilds the config of a run stored before the
     whole config was kept.
 
     Raises:

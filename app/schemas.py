@@ -7,12 +7,24 @@ from __future__ import annotations
 
 import datetime as dt
 import re
-from typing import Annotated, Any, Literal, Union
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Self, Union
 
-from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
+from pydantic import (
+    AliasChoices,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationInfo,
+    create_model,
+    field_validator,
+    model_validator,
+)
 
 import core
 from app.config import MAX_DELAY, MAX_HELPERS, MAX_SEED, MAX_TOTAL_STEPS
+from app.db.models import ACTIVE_STATUSES
+from app.run_summary import broken_helpers, eta_seconds, helper_nonfinite_fractions, planned_steps
 
 RunStatus = Literal["queued", "running", "finished", "failed", "cancelled", "interrupted"]
 
@@ -88,6 +100,17 @@ class EnvVariablePublic(BaseModel):
     description: str
 
 
+class EnvBuiltinVariablePublic(BaseModel):
+    """One of the expression language's own variables (``obs``, ``next_obs``, ``action``, ``t``, ``done``)."""
+
+    name: str
+    width: int | None
+    """None: one number per step (``t``, ``done``, a discrete ``action``: its index); n: a vector of n."""
+    description: str
+    """What it is on this env, in words, e.g. "the index of the action taken (0 or 1), one number per
+    step; action[0] is the same number"."""
+
+
 class EnvViewerPublic(BaseModel):
     """How the 3D viewer shows a rollout of this env, known before any rollout starts."""
 
@@ -108,6 +131,8 @@ class EnvPublic(BaseModel):
     action_high: list[float] | None
     max_episode_steps: int | None
     variables: list[EnvVariablePublic]
+    builtin_variables: list[EnvBuiltinVariablePublic]
+    """``obs``, ``next_obs``, ``action``, ``t`` and ``done`` as helper expressions see them on this env."""
     viewer: EnvViewerPublic
 
 
@@ -344,18 +369,22 @@ class _ResolvedConfigBase(BaseModel):
 def _resolved_config_model(spec: core.MethodSpec) -> type[_ResolvedConfigBase]:
     method_config: Any = (spec.config_cls, ...) if spec.config_cls else (None, None)
     name = "".join(part.capitalize() for part in spec.id.split("_"))
+    method: Any = (Literal[spec.id], ...)
     return create_model(
         f"{name}ResolvedConfig",
         __base__=_ResolvedConfigBase,
-        method=(Literal[spec.id], ...),
+        method=method,
         method_config=method_config,
     )
 
 
-ResolvedConfig = Annotated[
-    Union[tuple(_resolved_config_model(spec) for spec in core.METHODS.values())],  # noqa: UP007
-    Field(discriminator="method"),
-]
+if TYPE_CHECKING:  # a union built at import from core.METHODS: mypy sees the common base
+    ResolvedConfig = _ResolvedConfigBase
+else:
+    ResolvedConfig = Annotated[
+        Union[tuple(_resolved_config_model(spec) for spec in core.METHODS.values())],  # noqa: UP007
+        Field(discriminator="method"),
+    ]
 """A run's whole config: a union of one model per method, told apart by ``method``."""
 
 
@@ -372,6 +401,10 @@ class Provenance(BaseModel):
     """The CUDA version torch was built for (None for a CPU build)."""
 
 
+# Built with RunPublic.model_validate(run, from_attributes=True) from a stored app.db.models.Run. The fields
+# from planned_steps on, summary.helper_nonfinite_fraction and worker_pid outside "running" follow from the
+# others: _derive computes them, whatever the input said. (Not a docstring: that would become the schema's
+# description in the OpenAPI document.)
 class RunPublic(BaseModel):
     id: int
     status: RunStatus
@@ -385,7 +418,8 @@ class RunPublic(BaseModel):
     seed: int
     delay: int
     config: dict[str, Any]
-    tags: list[str]
+    tags: list[str] = Field(validation_alias=AliasChoices("tag_names", "tags"))
+    """The tag names, in the order the user gave them (a stored run's ``tag_names``)."""
     notes: str
     created_at: dt.datetime
     started_at: dt.datetime | None
@@ -417,6 +451,47 @@ class RunPublic(BaseModel):
     warnings: list[str] = Field(default_factory=list)
     """What the designer should know about the run, in words: a helper NaN or infinite on more than 1% of
     its steps (those values became 0, so the helper is not the one that was written)."""
+
+    @field_validator("helpers", "config", "summary", "resumes", mode="before")
+    @classmethod
+    def _stored_null_as_empty(cls, value: Any, info: ValidationInfo) -> Any:
+        # A JSON column's NOT NULL lets JSON's own null through, and resumes predates its default.
+        empty: dict[str | None, Callable[[], Any]] = {
+            "helpers": list,
+            "config": dict,
+            "summary": dict,
+            "resumes": int,
+        }
+        return empty[info.field_name]() if value is None else value
+
+    @model_validator(mode="after")
+    def _derive(self) -> Self:
+        fractions = helper_nonfinite_fractions(self.summary.helper_nonfinite, self.env_steps)
+        self.summary.helper_nonfinite_fraction = fractions
+        if self.status != "running":
+            self.worker_pid = None
+        if self.resolved_config is not None:
+            ppo = self.resolved_config.ppo
+            self.planned_steps = planned_steps(
+                self.total_steps, num_envs=ppo.num_envs, num_steps=ppo.num_steps
+            )
+        else:
+            self.planned_steps = None
+        self.eta_seconds = eta_seconds(
+            running=self.status == "running",
+            env_steps=self.env_steps,
+            target_steps=self.planned_steps or self.total_steps,
+            steps_per_second=self.summary.steps_per_second,
+        )
+        self.broken_helpers = broken_helpers(fractions)
+        so_far = " so far" if self.status in ACTIVE_STATUSES else ""
+        self.warnings = [
+            f"helper {name!r} was NaN or infinite on {fractions[name]:.0%} of the steps{so_far}; "
+            "those values became 0, so it is not the reward that was written (strict_helpers fails "
+            "such a run instead)"
+            for name in self.broken_helpers
+        ]
+        return self
 
 
 class RunEstimate(BaseModel):

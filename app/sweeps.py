@@ -27,7 +27,14 @@ from app.run_config import (
     valid_hyperparameter_names,
     validate_run_request,
 )
-from app.schemas import MAX_AXIS_VALUES, MAX_SWEEP_RUNS, MAX_TAG_LENGTH, HelperIn, SweepCreate
+from app.schemas import (
+    MAX_AXIS_VALUES,
+    MAX_SWEEP_RUNS,
+    MAX_TAG_LENGTH,
+    HelperIn,
+    SweepCreate,
+    SweepStatus,
+)
 
 RUN_FIELD_AXES = ("seed", "method", "env", "delay", "total_steps")
 """Axes that set a field of the run; ``helpers`` sets the helper list; any other axis is a hyperparameter."""
@@ -326,7 +333,7 @@ def label_text(label: Any) -> str:
     return label if isinstance(label, str) else json.dumps(label)
 
 
-def sweep_status(*, counts: Mapping[str, int], cancelled: bool) -> str:
+def sweep_status(*, counts: Mapping[str, int], cancelled: bool) -> SweepStatus:
     """``queued``, ``running``, ``finished``, ``cancelled`` or ``ended`` (see ``SweepPublic.status``)."""
     total = sum(counts.values())
     active = counts.get("queued", 0) + counts.get("running", 0)

@@ -1,9 +1,9 @@
 """Benchmark (not a test): how long the run page takes to draw a run of 100k metric points.
 
-Seeds a fresh SQLite database through the app's own crud layer (``crud.create_run``, ``crud.record_metrics``
-once per iteration, ``crud.transition_run`` to finish it), serves it with ``create_app`` on a free loopback
-port (with a runner that starts nothing), opens ``/#/runs/1`` in Debian's headless chromium at 1366 x 768 and
-reads the performance marks the page sets itself:
+Seeds a fresh SQLite database through the app's own crud layer (``runs.create_run``,
+``recording.record_metrics`` once per iteration, ``runs.transition_run`` to finish it), serves it with
+``create_app`` on a free loopback port (with a runner that starts nothing), opens ``/#/runs/1`` in Debian's
+headless chromium at 1366 x 768 and reads the performance marks the page sets itself:
 
 * ``run-page:first-chart-draw``: uPlot's first draw of the return chart with data, measured from navigation
   start (so it includes loading the page's modules, fetching the run and all its metrics as JSON, smoothing
@@ -36,7 +36,8 @@ from sqlalchemy.orm import Session
 
 import core
 from app.config import Settings
-from app.db import crud
+from app.db.crud.recording import record_metrics
+from app.db.crud.runs import NewRun, create_run, transition_run
 from app.db.engine import make_engine
 from app.db.schema import upgrade_schema
 from app.main import create_app
@@ -96,18 +97,18 @@ def seed_database(database_url: str, iterations: int, keys: tuple[str, ...]) -> 
     upgrade_schema(engine)
     key_ids: dict[str, int] = {}
     with Session(engine) as session, session.begin():
-        run = crud.create_run(
+        run = create_run(
             session=session,
-            env="CartPole-v1",
-            method="implicit",
-            helpers=[{"name": "upright", "expression": "-0.1 * (abs(theta) < 0.05)"}],
-            total_steps=iterations * STEPS_PER_ITERATION,
-            seed=1,
-            delay=0,
-            config={},
-            tags=["benchmark"],
-            notes="dashboard_draw.py",
-            status="running",
+            run=NewRun(
+                env="CartPole-v1",
+                method="implicit",
+                helpers=[{"name": "upright", "expression": "-0.1 * (abs(theta) < 0.05)"}],
+                total_steps=iterations * STEPS_PER_ITERATION,
+                seed=1,
+                tags=["benchmark"],
+                notes="dashboard_draw.py",
+                status="running",
+            ),
         )
         run_id = run.id
     for start in range(1, iterations + 1, BATCH):
@@ -118,11 +119,9 @@ def seed_database(database_url: str, iterations: int, keys: tuple[str, ...]) -> 
                     env_steps=iteration * STEPS_PER_ITERATION,
                     values=metric_values(iteration, keys),
                 )
-                crud.record_metrics(session=session, run_id=run_id, event=event, key_ids=key_ids)
+                record_metrics(session=session, run_id=run_id, event=event, key_ids=key_ids)
     with Session(engine) as session, session.begin():
-        crud.transition_run(
-            session=session, run_id=run_id, to="finished", from_statuses=("running",)
-        )
+        transition_run(session=session, run_id=run_id, to="finished", from_statuses=("running",))
     engine.dispose()
     return iterations * len(keys)
 

@@ -2,7 +2,7 @@
 
 Measures
     1. A typical helper on a 100k-row batch: the torque preset on Hopper-v5 and the harmful CartPole preset,
-       numpy (float64) and torch (float32, CPU).
+       in float64 numpy.
     2. The per-env-step overhead in training: the torque helper evaluated once over a 2,048-step rollout
        batch (how the trainer calls it), against 2,048 raw ``Hopper-v5`` steps with random actions. The
        target is under 5 % of the step time. For comparison, the cost if a loop called it once per step.
@@ -90,14 +90,8 @@ def main() -> None:
         expression = HELPER_PRESETS[preset_name].expression
         helper = compile_helper_reward(expression, describe_env(env_id))
         batch = random_batch(env_id, args.rows)
-        torch_batch = HelperInputs(
-            *(torch.as_tensor(field, dtype=torch.float32) for field in batch)
-        )
         numpy_s = median_seconds(lambda h=helper, b=batch: h(b), repeats=args.repeats)
-        torch_s = median_seconds(lambda h=helper, b=torch_batch: h(b), repeats=args.repeats)
-        print(
-            f"   {preset_name:<17} {expression:<40} numpy {numpy_s * 1e3:6.2f} ms   torch {torch_s * 1e3:6.2f} ms"
-        )
+        print(f"   {preset_name:<17} {expression:<40} {numpy_s * 1e3:6.2f} ms")
 
     print(f"\n2. Overhead per env step in training (Hopper-v5, {ROLLOUT_STEPS}-step rollout)")
     helper = compile_helper_reward(

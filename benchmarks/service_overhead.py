@@ -33,7 +33,8 @@ import torch
 from sqlalchemy.orm import Session
 
 import core
-from app.db import crud
+from app.db.crud.recording import record_metrics
+from app.db.crud.runs import NewRun, create_run, transition_run
 from app.db.engine import make_engine
 from app.db.schema import upgrade_schema
 from app.worker import recording
@@ -91,18 +92,15 @@ def _train_recorded(
     engine = make_engine(database_url, pool_size=2)
     upgrade_schema(engine)
     with Session(engine) as session, session.begin():
-        run = crud.create_run(
+        run = create_run(
             session=session,
-            env=config.env_id,
-            method=config.method,
-            helpers=[],
-            total_steps=config.total_steps,
-            seed=config.seed,
-            delay=0,
-            config={},
-            tags=[],
-            notes="",
-            status="running",
+            run=NewRun(
+                env=config.env_id,
+                method=config.method,
+                total_steps=config.total_steps,
+                seed=config.seed,
+                status="running",
+            ),
         )
         run_id = run.id
     heartbeat = Heartbeat(engine=engine, run_id=run_id, interval_s=2.0)
@@ -262,30 +260,31 @@ def _insert_finished_runs(
     ids = []
     with Session(engine) as session, session.begin():
         for i in range(count):
-            run = crud.create_run(
+            run = create_run(
                 session=session,
-                env="CartPole-v1",
-                method="naive",
-                helpers=[{"name": "upright", "expression": "-0.1 * (abs(theta) < 0.05)"}],
-                total_steps=100_000,
-                seed=i,
-                delay=0,
-                config={"num_steps": 1024},
-                tags=["history", f"batch{i % 3}"],
-                notes="a finished run",
-                status="running",
+                run=NewRun(
+                    env="CartPole-v1",
+                    method="naive",
+                    helpers=[{"name": "upright", "expression": "-0.1 * (abs(theta) < 0.05)"}],
+                    total_steps=100_000,
+                    seed=i,
+                    config={"num_steps": 1024},
+                    tags=["history", f"batch{i % 3}"],
+                    notes="a finished run",
+                    status="running",
+                ),
             )
             ids.append(run.id)
             cache: dict[str, int] = {}
             for step in range(1, points_per_run // keys + 1):
                 values = {f"train/key_{k:02d}": step * 0.001 + k for k in range(keys)}
-                crud.record_metrics(
+                record_metrics(
                     session=session,
                     run_id=run.id,
                     key_ids=cache,
                     event=core.Metrics(iteration=step, env_steps=step * 2048, values=values),
                 )
-            crud.transition_run(
+            transition_run(
                 session=session, run_id=run.id, to="finished", from_statuses=("running",)
             )
     engine.dispose()

@@ -12,7 +12,7 @@ from core.config import (
     check_device_spec,
     config_to_dict,
     describe_hyperparameters,
-    num_rollouts,
+    ppo_iterations,
 )
 from core.device import describe_device, resolve_device
 from core.envs.registry import (
@@ -155,8 +155,8 @@ __all__ = [
     "load_shaped_reward",
     "make_env",
     "make_train_config",
-    "num_rollouts",
     "package_versions",
+    "ppo_iterations",
     "read_run_config",
     "registered_env_ids",
     "reproduction_configs",

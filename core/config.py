@@ -14,9 +14,24 @@ import re
 import textwrap
 import typing
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal, Protocol, get_args
 
 ACTIVATIONS = ("tanh", "relu")
+
+MethodId = Literal["ppo", "naive", "implicit", "dpba", "pbrs", "bipars", "lirpg"]
+"""The training methods ``core.METHODS`` registers, one entry each (a test keeps the two in step)."""
+
+METHOD_IDS: tuple[MethodId, ...] = get_args(MethodId)
+
+
+class MethodConfig(Protocol):
+    """A method's own frozen hyperparameter dataclass (``ImplicitShapingConfig``, ``DPBAConfig``, ...).
+
+    Only its being a dataclass is relied on here; which class goes with which method is the registry's
+    ``MethodSpec.config_cls``, checked when a run starts.
+    """
+
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -109,7 +124,7 @@ DEVICE_PATTERN = re.compile(r"^(auto|cpu|cuda(:[0-9]{1,3})?)$")
 """The devices a run may ask for (``core.resolve_device`` turns one into a torch device)."""
 
 
-def num_rollouts(total_steps: int, batch_size: int) -> int:
+def ppo_iterations(total_steps: int, batch_size: int) -> int:
     """PPO iterations (rollouts of ``batch_size`` steps) a run of ``total_steps`` takes: rounded up, at least 1."""
     return max(1, -(-total_steps // batch_size))
 
@@ -134,7 +149,7 @@ class TrainConfig:
 
     env_id: str = "CartPole-v1"
     """Gymnasium env id."""
-    method: str = "ppo"
+    method: MethodId = "ppo"
     """Training method id (see ``core.METHODS``)."""
     total_steps: int = 100_000
     """Environment steps to train for (summed over envs)."""
@@ -149,7 +164,7 @@ class TrainConfig:
     default such values become 0 and are counted (``shaping/helper_nonfinite/<name>``)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """The inner PPO learner's hyperparameters."""
-    method_config: Any = None
+    method_config: MethodConfig | None = None
     """The method's own hyperparameter dataclass (None for methods without any)."""
     run_dir: str | None = None
     """Folder for checkpoints; None saves none."""
@@ -163,6 +178,8 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         _check_positive(self, "total_steps", "torch_threads")
+        if self.method not in METHOD_IDS:
+            raise ValueError(f"unknown method {self.method!r}; available: {', '.join(METHOD_IDS)}")
         if self.delay < 0:
             raise ValueError(f"delay must be >= 0, got {self.delay}")
         if self.checkpoint_every_steps < 0:
@@ -184,7 +201,8 @@ def config_to_dict(config: TrainConfig) -> dict[str, Any]:
     data = dataclasses.asdict(config)
     if config.method_config is not None:
         data["method_config"] = dataclasses.asdict(config.method_config)
-    return json_ready(data)
+    ready: dict[str, Any] = json_ready(data)
+    return ready
 
 
 def json_ready(value: Any) -> Any:

@@ -11,7 +11,15 @@ from core.baselines.bipars import BiparsConfig, BiparsShaping
 from core.baselines.dpba import DPBAConfig, DPBAShaping
 from core.baselines.lirpg import LirpgConfig, LirpgShaping
 from core.baselines.pbrs import DynamicPBRS
-from core.config import HelperSpec, Hyperparameter, PPOConfig, TrainConfig, describe_hyperparameters
+from core.config import (
+    HelperSpec,
+    Hyperparameter,
+    MethodConfig,
+    MethodId,
+    PPOConfig,
+    TrainConfig,
+    describe_hyperparameters,
+)
 from core.rl.transform import NaiveShaping, RewardTransform, TransformContext
 from core.shaping.learner import ImplicitShaping, ImplicitShapingConfig
 
@@ -20,9 +28,9 @@ from core.shaping.learner import ImplicitShaping, ImplicitShapingConfig
 class MethodSpec:
     """One training method as the CLI, the API and the dashboard offer it."""
 
-    id: str
+    id: MethodId
     description: str
-    config_cls: type | None
+    config_cls: type[MethodConfig] | None
     """The method's own frozen hyperparameter dataclass; None when PPO's are all it has."""
     make_transform: Callable[[TransformContext, Any], RewardTransform]
     uses_helpers: bool
@@ -39,7 +47,7 @@ class MethodSpec:
             params += describe_hyperparameters(self.config_cls, group=self.id)
         return params
 
-    def default_config(self) -> Any:
+    def default_config(self) -> MethodConfig | None:
         return self.config_cls() if self.config_cls is not None else None
 
 
@@ -190,14 +198,14 @@ def make_train_config(
             f"valid: {', '.join(sorted(ppo_names | method_names))}"
         )
     ppo = PPOConfig(**{k: v for k, v in hyperparameters.items() if k in ppo_names})
-    method_config = None
+    method_config: MethodConfig | None = None
     if spec.config_cls is not None:
         method_config = spec.config_cls(
             **{k: v for k, v in hyperparameters.items() if k in method_names}
         )
     return TrainConfig(
         env_id=env_id,
-        method=method,
+        method=spec.id,
         total_steps=total_steps,
         seed=seed,
         delay=delay,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+import logging
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -23,6 +24,8 @@ from core.envs.mujoco_variables import is_mujoco_env
 from core.envs.registry import make_env
 from core.rl.checkpoint import Policy, load_policy
 from core.shaped_reward import LearnedReward, config_from_checkpoint
+
+logger = logging.getLogger(__name__)
 
 SceneKind = Literal["mujoco", "cartpole", "frames"]
 """How a rollout is drawn: ``mujoco``, the env's own MjModel posed per frame; ``cartpole``, a cart and pole
@@ -53,8 +56,8 @@ def viewer_support(env_id: str) -> ViewerSupport:
     CartPole scene, the env's own rendered frames (tried once here), or no scene with the reason."""
     try:
         env = make_env(env_id)
-    except Exception as error:  # a registered id whose dependency is missing, and the like
-        return ViewerSupport(env_id, None, f"no 3D scene for {env_id}: it cannot be made ({error})")
+    except ValueError as error:  # an unknown id, or a registered one whose dependency is missing
+        return ViewerSupport(env_id, None, f"no 3D scene for {env_id}: {error}")
     try:
         if is_mujoco_env(env):
             return ViewerSupport(env_id, "mujoco", "a 3D scene built from the env's MuJoCo model")
@@ -83,12 +86,15 @@ def _render_problem(env_id: str, modes: list[str]) -> str | None:
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     try:
         env = make_env(env_id, render_mode="rgb_array")
-    except Exception as error:
-        return f"it cannot be made to render rgb_array ({type(error).__name__}: {error})"
+    except ValueError as error:
+        return f"it cannot be made to render rgb_array ({error})"
     try:
         env.reset(seed=0)
         frame = env.render()
-    except Exception as error:  # e.g. gymnasium's DependencyNotInstalled when pygame is missing
+    except Exception as error:
+        # A probe of the env's own renderer, third-party code that may raise anything (pygame.error, a
+        # DependencyNotInstalled, ...): every failure is a reason to refuse the view, logged with its traceback.
+        logger.warning("the renderer of %s failed", env_id, exc_info=True)
         return f"its renderer failed ({type(error).__name__}: {error})"
     finally:
         env.close()
@@ -158,7 +164,8 @@ class PolicyRollout:
         """``[T, K]`` z_phi * r_h (z = 1 where the method weights no helper)."""
         if self.helper_weights is None:
             return self.helper_rewards
-        return self.helper_weights * self.helper_rewards
+        weighted: np.ndarray = self.helper_weights * self.helper_rewards
+        return weighted
 
     @property
     def episode_return(self) -> float:
@@ -182,12 +189,12 @@ def rollout_policy(
     )
     rng = np.random.default_rng(seed)
     try:
-        unwrapped = env.unwrapped
+        unwrapped: Any = env.unwrapped  # a MujocoEnv's model and data are read where is_mujoco
         is_mujoco = scene == "mujoco"
         kinematics = mujoco.MjData(unwrapped.model) if is_mujoco else None
         obs, _ = env.reset(seed=seed)
         states, positions, quaternions = [_state(unwrapped, is_mujoco)], [], []
-        frames = [_subsampled(env.render())] if render else []
+        frames = [_subsampled(np.asarray(env.render()))] if render else []
         if is_mujoco:
             position, quaternion = _body_poses(unwrapped.model, unwrapped.data.qpos, kinematics)
             positions.append(position)
@@ -207,7 +214,7 @@ def rollout_policy(
             ended_list.append(step.terminated or step.truncated)
             states.append(_state(unwrapped, is_mujoco))
             if render:
-                frames.append(_subsampled(env.render()))
+                frames.append(_subsampled(np.asarray(env.render())))
             if is_mujoco:
                 position, quaternion = _body_poses(unwrapped.model, unwrapped.data.qpos, kinematics)
                 positions.append(position)
@@ -317,7 +324,8 @@ def _body_poses(
 
 def _state(unwrapped: Any, is_mujoco: bool) -> np.ndarray:
     if is_mujoco:
-        return unwrapped.data.qpos.copy()
+        qpos: np.ndarray = unwrapped.data.qpos.copy()
+        return qpos
     state = getattr(unwrapped, "state", None)
     try:
         return np.asarray(state if state is not None else [], dtype=np.float64).ravel().copy()

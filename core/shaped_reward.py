@@ -6,7 +6,7 @@
 ``load_shaped_reward`` replaces the env's reward with the one the run trained on, computed by the run's own
 code from its checkpoint: r_phi(s,a) = r_p + sum_i z_phi_i(s,a) r_h_i(s,a) + f_phi(s,a) for the implicit
 learner (each method's own reward for the others), with r_p, every r_h_i, z_phi_i, f_phi and gamma_phi in
-``info["reward_terms"]``. The observation normaliser is the checkpoint's, frozen, as in a rollout.
+``info["reward_terms"]``. The observation normaliser is the checkpoint's, frozen, as in a experience.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from core.methods import config_from_dict, get_method
 from core.provenance import package_versions
 from core.rewards.expression import HelperInputs, HelperReward, compile_helper_reward
 from core.rl.checkpoint import Policy, load_policy
-from core.rl.rollout import Rollout
+from core.rl.experience import ExperienceBatch
 from core.rl.trainer import shaping_batch, transform_context
 from core.rl.transform import RewardTransform
 
@@ -97,14 +97,14 @@ class LearnedReward:
         terminated: np.ndarray,
         ended: np.ndarray,
         episode_step: np.ndarray,
-    ) -> Rollout:
-        """``[T, N, ...]`` transitions as a Rollout, observations normalised with the checkpoint's
+    ) -> ExperienceBatch:
+        """``[T, N, ...]`` transitions as an ExperienceBatch, observations normalised with the checkpoint's
         (frozen) statistics, as the policy saw them."""
         obs_raw = np.asarray(obs, dtype=np.float64)
         next_obs_raw = np.asarray(next_obs, dtype=np.float64)
         normalize = self.policy.normalizer.normalize
         dim = obs_raw.shape[-1]
-        return Rollout(
+        return ExperienceBatch(
             obs_raw=obs_raw,
             next_obs_raw=next_obs_raw,
             obs=normalize(obs_raw.reshape(-1, dim)).reshape(obs_raw.shape),
@@ -122,10 +122,10 @@ class LearnedReward:
         """The discount the run trained with: the learned gamma_phi, or PPO's gamma where none is learned."""
         return float(self.transform.discount())
 
-    def terms(self, rollout: Rollout, rng: np.random.Generator) -> RewardTerms:
-        """Every term of the reward on ``rollout``'s transitions (built by :meth:`transitions`)."""
+    def terms(self, experience: ExperienceBatch, rng: np.random.Generator) -> RewardTerms:
+        """Every term of the reward on ``experience``'s transitions (built by :meth:`transitions`)."""
         batch, _ = shaping_batch(
-            rollout,
+            experience,
             self.policy.agent,
             self.helpers,
             self.helper_names,
@@ -140,7 +140,7 @@ class LearnedReward:
         bonus = terms.get("bonus")
         return RewardTerms(
             shaped=shaped,
-            primary=rollout.rewards.astype(np.float64),
+            primary=experience.rewards.astype(np.float64),
             helper_rewards=batch.helper_rewards.double().numpy(),
             helper_weights=weights.double().numpy()
             if weights is not None and weights.shape[-1]
@@ -219,7 +219,7 @@ class ShapedRewardWrapper(_TransitionRewardWrapper):
         terminated: bool,
         truncated: bool,
     ) -> tuple[float, dict[str, Any]]:
-        rollout = self.reward.transitions(
+        experience = self.reward.transitions(
             obs=obs[None, None],
             env_actions=_env_action_vector(action)[None, None],
             policy_actions=_policy_action(self.env.action_space, action)[None, None],
@@ -229,7 +229,7 @@ class ShapedRewardWrapper(_TransitionRewardWrapper):
             ended=np.array([[terminated or truncated]]),
             episode_step=np.array([[self._episode_step]]),
         )
-        terms = self.reward.terms(rollout, self._rng)
+        terms = self.reward.terms(experience, self._rng)
         return float(terms.shaped[0, 0]), _info_terms(terms, 0, self.reward)
 
 
@@ -264,7 +264,7 @@ class ShapedRewardVectorWrapper(gym.vector.VectorWrapper):
         n = self.num_envs
         space = self.env.single_action_space
         actions_array = np.asarray(actions)
-        rollout = self.reward.transitions(
+        experience = self.reward.transitions(
             obs=self._obs[None],
             env_actions=np.stack([_env_action_vector(actions_array[i]) for i in range(n)])[None],
             policy_actions=np.stack([_policy_action(space, actions_array[i]) for i in range(n)])[
@@ -276,7 +276,7 @@ class ShapedRewardVectorWrapper(gym.vector.VectorWrapper):
             ended=(np.asarray(terminated) | np.asarray(truncated))[None],
             episode_step=self._episode_step[None],
         )
-        terms = self.reward.terms(rollout, self._rng)
+        terms = self.reward.terms(experience, self._rng)
         shaped = np.where(real, terms.shaped[0], np.asarray(rewards, dtype=np.float64))
         info = dict(info)
         info["reward_terms"] = [

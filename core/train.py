@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Generator
 from pathlib import Path
 
 from core.config import TrainConfig
@@ -11,7 +11,9 @@ from core.methods import get_method
 from core.rl.trainer import train_with_transform
 
 
-def train(config: TrainConfig, resume_from: str | Path | None = None) -> Iterator[Event]:
+def train(
+    config: TrainConfig, resume_from: str | Path | None = None
+) -> Generator[Event, None, None]:
     """Train ``config.method`` on ``config.env_id``; yields Metrics per iteration, CheckpointSaved, RunFinished.
 
     Closing the generator (``events.close()``) stops training at the next event and releases the envs.

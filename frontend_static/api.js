@@ -97,7 +97,10 @@ export function getHealth(options) {
   return request("GET", "/api/health", options);
 }
 
-/** GET /api/envs -> {"data": [{id, action_kind, obs_dim, action_dim, variables: [{name, index, description}]}]} */
+/**
+ * GET /api/envs -> {"data": [{id, action_kind, obs_dim, action_dim, variables: [{name, index, description}],
+ * builtin_variables: [{name, width, description}]}]}; width null: one number per step (a discrete action).
+ */
 export function listEnvs(options) {
   return request("GET", "/api/envs", options);
 }

@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 
 import core
 from app.config import Settings
-from app.db import crud
+from app.db.crud.runs import NewRun, create_run
 from app.db.models import Run
 from app.worker.recovery import this_host
 from app.worker.runner import WorkerStatus
@@ -75,21 +75,18 @@ def insert_running_run(
     heartbeat_age_s: float = 0.0,
 ) -> int:
     """A ``running`` run as a worker of ``host`` (this one by default) would have left it; its id."""
-    run = crud.create_run(
+    run = create_run(
         session=session,
-        env="CartPole-v1",
-        method="ppo",
-        helpers=[],
-        total_steps=1000,
-        seed=1,
-        delay=0,
-        config={},
-        tags=[],
-        notes="",
-        status="running",
-        source=source,
-        worker_pid=worker_pid,
-        worker_host=host or this_host(),
+        run=NewRun(
+            env="CartPole-v1",
+            method="ppo",
+            total_steps=1000,
+            seed=1,
+            status="running",
+            source=source,
+            worker_pid=worker_pid,
+            worker_host=host or this_host(),
+        ),
     )
     heartbeat = dt.datetime.now(dt.UTC) - dt.timedelta(seconds=heartbeat_age_s)
     session.execute(

@@ -12,7 +12,7 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
 from app.config import Settings
-from app.db import crud
+from app.db.crud.runs import read_run
 from app.db.engine import read_only
 from app.db.models import Run
 from app.worker.runner import Runner
@@ -99,7 +99,7 @@ RUN_NOT_FOUND = "Run not found"
 
 def run_or_404(session: Session, run_id: int) -> Run:
     """The run, or the 404 every route answers for a run that does not exist."""
-    run = crud.read_run(session=session, run_id=run_id)
+    run = read_run(session=session, run_id=run_id)
     if run is None:
         raise HTTPException(status_code=status.HTTP_404_NOT_FOUND, detail=RUN_NOT_FOUND)
     return run

@@ -1,4 +1,5 @@
-"""Error answers the OpenAPI document promises: typed bodies, ``Allow`` on 405, store limits as 422."""
+"""Error answers the OpenAPI document promises: typed bodies, ``Allow`` on 405, refused runs and store
+limits as 422."""
 
 from __future__ import annotations
 
@@ -7,11 +8,13 @@ import re
 from typing import Any
 
 from fastapi import FastAPI, Request, status
-from fastapi.exception_handlers import http_exception_handler
+from fastapi.exception_handlers import http_exception_handler, request_validation_exception_handler
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
 from sqlalchemy.exc import DataError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app.run_config import RunValidationError
 from app.schemas import ErrorMessage, ValidationErrorBody
 
 logger = logging.getLogger(__name__)
@@ -54,6 +57,13 @@ def allowed_methods(app: FastAPI, path: str) -> list[str]:
 
 
 def install_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(RunValidationError)
+    async def _run_refused(_request: Request, error: RunValidationError) -> JSONResponse:
+        # A run (or a sweep's runs) refused by app.run_config: every problem in FastAPI's own 422 shape.
+        return JSONResponse(
+            status_code=status.HTTP_422_UNPROCESSABLE_CONTENT, content={"detail": error.errors}
+        )
+
     @app.exception_handler(DataError)
     async def _value_out_of_range(_request: Request, error: DataError) -> JSONResponse:
         # A value the database cannot hold (an id beyond PostgreSQL's 32-bit integers, a NUL in text):
@@ -64,16 +74,31 @@ def install_error_handlers(app: FastAPI) -> None:
             content={"detail": "a value in the request is out of range for the run store"},
         )
 
+    def method_not_allowed(request: Request) -> JSONResponse | None:
+        """A 405 naming every method the path serves, if it does not serve the request's."""
+        allowed = allowed_methods(app, request.url.path)
+        if not allowed or request.method in allowed:
+            return None
+        return JSONResponse(
+            {"detail": "Method Not Allowed"},
+            status_code=status.HTTP_405_METHOD_NOT_ALLOWED,
+            headers={"Allow": ", ".join(allowed)},
+        )
+
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, error: StarletteHTTPException) -> Response:
-        # An API path asked with a method it does not serve is a 405 naming every method it does serve,
-        # also where the dashboard's catch-all static mount would have answered 404.
+        # An API path asked with a method it does not serve is a 405, also where the dashboard's catch-all
+        # static mount would have answered 404.
         if error.status_code in (status.HTTP_404_NOT_FOUND, status.HTTP_405_METHOD_NOT_ALLOWED):
-            allowed = allowed_methods(app, request.url.path)
-            if allowed and request.method not in allowed:
-                return JSONResponse(
-                    {"detail": "Method Not Allowed"},
-                    status_code=status.HTTP_405_METHOD_NOT_ALLOWED,
-                    headers={"Allow": ", ".join(allowed)},
-                )
+            refused = method_not_allowed(request)
+            if refused is not None:
+                return refused
         return await http_exception_handler(request, error)
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid_request(request: Request, error: RequestValidationError) -> Response:
+        # PATCH /api/runs/estimate reaches PATCH /api/runs/{run_id}, whose run_id "estimate" is no
+        # integer: a 405 for the path it names, not a 422 for a path it does not.
+        return method_not_allowed(request) or await request_validation_exception_handler(
+            request, error
+        )

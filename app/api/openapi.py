@@ -40,7 +40,7 @@ def install_openapi(app: FastAPI, *, token_required: bool) -> None:
             app.openapi_schema = schema if token_required else without_auth(schema)
         return app.openapi_schema
 
-    app.openapi = openapi  # type: ignore[method-assign]
+    app.openapi = openapi  # type: ignore[method-assign]  # FastAPI's documented override
 
 
 def created_response(what: str) -> dict[int | str, dict[str, Any]]:

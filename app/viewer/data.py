@@ -63,8 +63,10 @@ def load_rollout(folder: Path) -> PolicyRollout:
     """Read back what :func:`save_rollout` wrote."""
     meta = json.loads((folder / META_FILE).read_text())
     with np.load(folder / DATA_FILE) as npz:
-        arrays = {name: npz[name] for name in _ARRAYS}
-        optional = {n: (npz[n] if n in npz.files else None) for n in _OPTIONAL_ARRAYS}
+        arrays: dict[str, Any] = {name: npz[name] for name in _ARRAYS}
+        optional: dict[str, Any] = {
+            n: (npz[n] if n in npz.files else None) for n in _OPTIONAL_ARRAYS
+        }
     return PolicyRollout(
         env_id=meta["env_id"],
         method=meta["method"],

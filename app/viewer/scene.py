@@ -101,7 +101,7 @@ class RolloutScene:
     def _build_mujoco(self) -> None:
         env = make_env(self.frames.env_id)
         try:
-            model = env.unwrapped.model  # type: ignore[attr-defined]
+            model = env.unwrapped.model  # type: ignore[attr-defined]  # a MujocoEnv
             world_geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == 0]
             if world_geoms:
                 self.server.scene.add_mesh_trimesh(

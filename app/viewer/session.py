@@ -393,7 +393,10 @@ class ViewerSession:
         while not self._closed.is_set():
             try:
                 self._tick()
-            except Exception:  # a client vanished mid-update, say: keep playing
+            except Exception:
+                # Broad on purpose: this thread plays for every client until the service stops, and what a
+                # frame's update can raise (viser and its websockets, a client vanishing mid-update) has no
+                # common class. Logged; the next tick plays on.
                 logger.exception("viewer playback tick failed")
             self._wake.wait(interval if self.playing else 0.5)
             self._wake.clear()

@@ -13,7 +13,7 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
 import core
-from app.db import crud
+from app.db.crud.runs import NewRun, config_as_json, create_run
 from app.db.engine import checkpoint_wal, make_engine
 from app.db.schema import upgrade_schema
 from app.worker.recording import Heartbeat, RunRecorder
@@ -45,28 +45,34 @@ class ForegroundRun:
         try:
             upgrade_schema(engine)
             with Session(engine) as session, session.begin():
-                run = crud.create_run(
+                run = create_run(
                     session=session,
-                    env=config.env_id,
-                    method=config.method,
-                    helpers=[{"name": h.name, "expression": h.expression} for h in config.helpers],
-                    total_steps=config.total_steps,
-                    seed=config.seed,
-                    delay=config.delay,
-                    config=crud.config_as_json(config),
-                    resolved_config=core.config_to_dict(dataclasses.replace(config, run_dir=None)),
-                    provenance=core.run_provenance(core.resolve_device(config.device)),
-                    tags=tags if tags is not None else ["cli"],
-                    notes=notes,
-                    status="running",
-                    source="cli",
-                    worker_pid=os.getpid(),
-                    worker_host=this_host(),
-                    run_dir=config.run_dir,
-                    owns_run_dir=False,
+                    run=NewRun(
+                        env=config.env_id,
+                        method=config.method,
+                        helpers=[
+                            {"name": h.name, "expression": h.expression} for h in config.helpers
+                        ],
+                        total_steps=config.total_steps,
+                        seed=config.seed,
+                        delay=config.delay,
+                        config=config_as_json(config),
+                        resolved_config=core.config_to_dict(
+                            dataclasses.replace(config, run_dir=None)
+                        ),
+                        provenance=core.run_provenance(core.resolve_device(config.device)),
+                        tags=tags if tags is not None else ["cli"],
+                        notes=notes,
+                        status="running",
+                        source="cli",
+                        worker_pid=os.getpid(),
+                        worker_host=this_host(),
+                        run_dir=config.run_dir,
+                        owns_run_dir=False,
+                    ),
                 )
                 run_id = run.id
-        except Exception:
+        except BaseException:  # not opened after all: release the engine, re-raise
             engine.dispose()
             raise
         heartbeat = Heartbeat(engine=engine, run_id=run_id, interval_s=heartbeat_interval_s)

@@ -16,7 +16,8 @@ from pathlib import Path
 from sqlalchemy.orm import Session
 
 import core
-from app.db import crud
+from app.db.crud.queue import set_provenance, set_worker_pid
+from app.db.crud.runs import read_run, train_config_fields
 from app.db.engine import make_engine
 from app.run_config import stored_train_config
 from app.worker.recording import Heartbeat, RunRecorder, describe_exception, train_and_record
@@ -72,10 +73,10 @@ def run_job(
     )
     try:
         with Session(engine) as session:
-            run = crud.read_run(session=session, run_id=run_id)
+            run = read_run(session=session, run_id=run_id)
             if run is None or run.status != "running":
                 return
-            resolved_config, request = run.resolved_config, crud.train_config_fields(run)
+            resolved_config, request = run.resolved_config, train_config_fields(run)
             resume_from = run.resume_checkpoint
         try:
             config = stored_train_config(
@@ -85,16 +86,15 @@ def run_job(
             )
             # Here, not in the API: this process is the one that trains (on a Ray node, with its GPU).
             provenance = core.run_provenance(core.resolve_device(config.device))
-        except (
-            Exception
-        ) as error:  # validated at submission; a stored row from an older version, or a device this
-            # worker lacks (a Ray node without the GPU asked for), may not be
+        except ValueError as error:
+            # Validated at submission, but a stored row from an older version, or a device this worker
+            # lacks (a Ray node without the GPU asked for), may not be: core refuses either with ValueError.
             RunRecorder(engine=engine, run_id=run_id).mark(
                 "failed", error=describe_exception(error)
             )
             return
         with Session(engine) as session, session.begin():
-            crud.set_provenance(session=session, run_id=run_id, provenance=provenance)
+            set_provenance(session=session, run_id=run_id, provenance=provenance)
         heartbeat.start()
         train_and_record(engine=engine, run_id=run_id, config=config, resume_from=resume_from)
     finally:
@@ -112,10 +112,10 @@ def _record_worker(*, database_url: str, run_id: int) -> bool:
     engine = make_engine(database_url, pool_size=1)
     try:
         with Session(engine) as session, session.begin():
-            run = crud.read_run(session=session, run_id=run_id)
+            run = read_run(session=session, run_id=run_id)
             if run is None or run.worker_pid is not None:
                 return False
-            crud.set_worker_pid(session=session, run_id=run_id, pid=os.getpid(), host=this_host())
+            set_worker_pid(session=session, run_id=run_id, pid=os.getpid(), host=this_host())
             return True
     finally:
         engine.dispose()

@@ -266,6 +266,9 @@ class RayRunner(SchedulingRunner[_Task]):
                 record_worker=True,
             )
         except Exception as error:
+            # Broad on purpose: the run is claimed, so it must fail with the reason rather than stay
+            # "running" with no task, and what a submission raises has no common class (Ray's errors, a
+            # lost connection, gRPC's in client mode, a RuntimeError once the driver lost its cluster).
             self._fail_to_launch(
                 run_id, f"could not submit a Ray task: {describe_exception(error)}"
             )
@@ -289,7 +292,8 @@ class RayRunner(SchedulingRunner[_Task]):
             error: BaseException | None = None
             try:
                 self._ray.get(task.ref)  # ready: returns None or raises at once
-            except Exception as raised:  # RayTaskError, WorkerCrashedError, TaskCancelledError, ...
+            # RayTaskError, WorkerCrashedError, TaskCancelledError, ... or the cluster's connection lost.
+            except (self._ray.exceptions.RayError, ConnectionError) as raised:
                 error = raised
             ended.append((task, self._describe_end(task, error)))
         lost, self._lost = self._lost, []
@@ -332,7 +336,9 @@ class RayRunner(SchedulingRunner[_Task]):
         now = time.monotonic()
         if task.killed_at is None:
             logger.info("run %d: force-cancelling its ray task", task.run_id)
-            with contextlib.suppress(Exception):  # it may have ended meanwhile
+            # A task that ended meanwhile is no error (Ray ignores it); a cluster gone or unreachable is
+            # given up on like a cancel that did not take (below).
+            with contextlib.suppress(self._ray.exceptions.RayError, ConnectionError):
                 self._ray.cancel(task.ref, force=True)
             task.killed_at = now
         elif now - task.killed_at > FORCE_CANCEL_GIVE_UP_S and task not in self._lost:
@@ -341,7 +347,7 @@ class RayRunner(SchedulingRunner[_Task]):
             )
             self._lost.append(task)
         if wait:
-            with contextlib.suppress(Exception):
+            with contextlib.suppress(self._ray.exceptions.RayError, ConnectionError):
                 self._ray.wait([task.ref], timeout=5.0)
 
     def _free_slots(self) -> int:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import os
 import threading
@@ -11,10 +10,13 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from sqlalchemy import Engine
+from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
 import core
-from app.db import crud
+from app.db.crud.queue import cancel_requested, record_heartbeat
+from app.db.crud.recording import record_checkpoint, record_finished, record_metrics_many
+from app.db.crud.runs import transition_run
 
 logger = logging.getLogger(__name__)
 
@@ -44,7 +46,7 @@ class RunRecorder:
                         metrics.append(event)
                         continue
                     if metrics:  # a run of Metrics events: recorded together, in order
-                        self._summary, stop = crud.record_metrics_many(
+                        self._summary, stop = record_metrics_many(
                             session=session,
                             run_id=self.run_id,
                             events=metrics,
@@ -53,17 +55,17 @@ class RunRecorder:
                         )
                         metrics = []
                     if isinstance(event, core.CheckpointSaved):
-                        crud.record_checkpoint(session=session, run_id=self.run_id, event=event)
+                        record_checkpoint(session=session, run_id=self.run_id, event=event)
                     elif isinstance(event, core.RunFinished):
-                        crud.record_finished(session=session, run_id=self.run_id, event=event)
+                        record_finished(session=session, run_id=self.run_id, event=event)
                         return False
                 if stop is None:
-                    stop = crud.cancel_requested(session=session, run_id=self.run_id)
+                    stop = cancel_requested(session=session, run_id=self.run_id)
                 return stop
         except LookupError:  # the run was deleted meanwhile: nothing left to record for
             self._forget()
             return True
-        except Exception:
+        except BaseException:  # whatever it was, the transaction rolled back: forget, re-raise
             self._forget()
             raise
 
@@ -75,7 +77,7 @@ class RunRecorder:
     def mark(self, status: str, *, error: str | None = None) -> bool:
         """Move the still-running run to a terminal status; False if it had already left ``running``."""
         with Session(self.engine) as session, session.begin():
-            return crud.transition_run(
+            return transition_run(
                 session=session,
                 run_id=self.run_id,
                 to=status,
@@ -158,8 +160,8 @@ class Heartbeat(threading.Thread):
                 os._exit(3)
             try:
                 with Session(self.engine) as session, session.begin():
-                    crud.record_heartbeat(session=session, run_id=self.run_id)
-            except Exception:  # a missed beat is not fatal; the next one may succeed
+                    record_heartbeat(session=session, run_id=self.run_id)
+            except SQLAlchemyError:  # the store locked or unreachable: the next beat may do
                 logger.exception("run %d: heartbeat failed", self.run_id)
 
     def stop(self) -> None:
@@ -204,11 +206,14 @@ def train_and_record(
             recorder.mark("cancelled")
             return "cancelled"
     except Exception as error:
+        # Broad on purpose: whatever training or recording raised, the run must end as failed with the
+        # reason rather than stay "running" with nobody training it.
         events.close()
-        with contextlib.suppress(
-            Exception
-        ):  # keep the points before the error; report the error itself
-            batches.flush()
+        try:
+            batches.flush()  # keep the points before the error
+        except Exception:
+            # It may fail for the same reason (the store is gone); the error to report is the first one.
+            logger.exception("run %d: could not record its last points", run_id)
         logger.exception("run %d failed", run_id)
         recorder.mark("failed", error=describe_exception(error))
         return "failed"

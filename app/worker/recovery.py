@@ -9,7 +9,9 @@ worker and of the service that launched it, and the age of the last heartbeat.
 from __future__ import annotations
 
 import contextlib
+import datetime as dt
 import logging
+import math
 import os
 import signal
 import socket
@@ -19,8 +21,9 @@ from pathlib import Path
 
 from sqlalchemy.orm import Session
 
-from app.db import crud
-from app.db.models import Run
+from app.db.crud.queue import read_running_runs
+from app.db.crud.runs import transition_run
+from app.db.models import Run, utc_now
 
 logger = logging.getLogger(__name__)
 
@@ -34,6 +37,13 @@ class EndedRun:
 
 def this_host() -> str:
     return socket.gethostname()
+
+
+def seconds_since(moment: dt.datetime | None, now: dt.datetime | None = None) -> float:
+    """Seconds since ``moment`` (infinite for None: a run that never heartbeated is as stale as can be)."""
+    if moment is None:
+        return math.inf
+    return ((now or utc_now()) - moment).total_seconds()
 
 
 def pid_alive(pid: int | None) -> bool:
@@ -56,7 +66,7 @@ def pid_alive(pid: int | None) -> bool:
 
 def _judge(run: Run, *, host: str, own_pid: int, stale_after_s: float) -> EndedRun | None:
     """Why ``run`` has no live worker, or None if it may still have one."""
-    heartbeat_age = crud.utc_age_seconds(run.heartbeat_at)
+    heartbeat_age = seconds_since(run.heartbeat_at)
     stale = heartbeat_age > stale_after_s
     silence = f"last heartbeat {heartbeat_age:.0f} s ago" if run.heartbeat_at else "no heartbeat"
     same_host = run.worker_host == host
@@ -114,7 +124,7 @@ def end_orphaned_runs(
     host = host or this_host()
     own_pid = os.getpid() if own_pid is None else own_pid
     ended = []
-    for run in crud.read_running_runs(session=session):
+    for run in read_running_runs(session=session):
         if run.id in own_run_ids:
             continue
         verdict = _judge(run, host=host, own_pid=own_pid, stale_after_s=stale_after_s)
@@ -122,8 +132,8 @@ def end_orphaned_runs(
             continue
         worker_pid, worker_host = run.worker_pid, run.worker_host
         # Signal only a pid that heartbeated recently: an old pid may belong to another process by now.
-        recently_alive = crud.utc_age_seconds(run.heartbeat_at) <= stale_after_s
-        if crud.transition_run(
+        recently_alive = seconds_since(run.heartbeat_at) <= stale_after_s
+        if transition_run(
             session=session,
             run_id=run.id,
             to=verdict.status,

@@ -18,9 +18,10 @@ import threading
 from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 
+from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
-from app.db import crud
+from app.db.crud.rollouts import transition_rollout
 from app.db.engine import make_engine
 from app.db.models import Rollout, utc_now
 from app.worker.recording import describe_exception
@@ -48,7 +49,7 @@ def rollout_job(*, rollout_id: int, database_url: str, data_dir: str) -> str:
     engine = make_engine(database_url, pool_size=1)
     try:
         with Session(engine) as session, session.begin():
-            if not crud.transition_rollout(
+            if not transition_rollout(
                 session=session, rollout_id=rollout_id, to="running", from_statuses=("pending",)
             ):
                 return "gone"
@@ -68,9 +69,11 @@ def rollout_job(*, rollout_id: int, database_url: str, data_dir: str) -> str:
             recording = record_rollout(scene_frames(data), frame_dt=data.frame_dt)
             (folder / RECORDING_FILE).write_bytes(recording)
         except Exception as error:
+            # Broad on purpose: a rollout of a stored checkpoint can fail anywhere (loading it, its env,
+            # recording the scene), and the row must say failed, with why, rather than stay running.
             logger.exception("rollout %d failed", rollout_id)
             with Session(engine) as session, session.begin():
-                crud.transition_rollout(
+                transition_rollout(
                     session=session,
                     rollout_id=rollout_id,
                     to="failed",
@@ -79,7 +82,7 @@ def rollout_job(*, rollout_id: int, database_url: str, data_dir: str) -> str:
                 )
             return "failed"
         with Session(engine) as session, session.begin():
-            crud.transition_rollout(
+            transition_rollout(
                 session=session,
                 rollout_id=rollout_id,
                 to="ready",
@@ -127,9 +130,9 @@ class RolloutRunner:
                 database_url=self.database_url,
                 data_dir=str(data_dir),
             )
-        except (
-            Exception
-        ) as error:  # a broken pool (the worker was killed): start a fresh one next time
+        except (RuntimeError, OSError) as error:
+            # A broken pool (its worker was killed: BrokenProcessPool is a RuntimeError), one shut down, or
+            # no process to be had: start a fresh pool next time.
             with self._lock:
                 self._executor = None
             self._mark_failed(rollout_id, f"could not start the rollout worker: {error}")
@@ -157,14 +160,14 @@ class RolloutRunner:
         engine = make_engine(self.database_url, pool_size=1)
         try:
             with Session(engine) as session, session.begin():
-                crud.transition_rollout(
+                transition_rollout(
                     session=session,
                     rollout_id=rollout_id,
                     to="failed",
                     from_statuses=("pending", "running"),
                     values={"error": reason},
                 )
-        except Exception:
+        except SQLAlchemyError:  # the store locked or unreachable: the row stays as it is, logged
             logger.exception("could not mark rollout %d failed", rollout_id)
         finally:
             engine.dispose()

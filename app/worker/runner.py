@@ -20,7 +20,7 @@ from pathlib import Path
 from sqlalchemy.orm import Session
 
 from app.config import Settings
-from app.db import crud
+from app.db.crud.queue import set_worker_pid
 from app.worker.job import run_job
 from app.worker.scheduling import (
     Job,
@@ -128,12 +128,12 @@ class LocalProcessRunner(SchedulingRunner[_Worker]):
         )
         try:
             process.start()
-        except Exception as error:
+        except OSError as error:  # no process to be had (EAGAIN, ENOMEM): the run fails, saying so
             self._fail_to_launch(run_id, f"could not start a worker process: {error}")
             return None
         assert process.pid is not None  # started
         with Session(self._engine) as session, session.begin():
-            crud.set_worker_pid(session=session, run_id=run_id, pid=process.pid)
+            set_worker_pid(session=session, run_id=run_id, pid=process.pid)
         logger.info("run %d: worker process %d started", run_id, process.pid)
         return _Worker(run_id=run_id, process=process, pid=process.pid)
 

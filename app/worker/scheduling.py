@@ -21,6 +21,7 @@ import abc
 import logging
 import os
 import signal
+import sqlite3
 import threading
 import time
 from dataclasses import dataclass
@@ -28,9 +29,11 @@ from pathlib import Path
 from typing import Generic, Literal, Protocol, TypeVar
 
 from sqlalchemy import select
+from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
-from app.db import crud
+from app.db.crud.queue import claim_run, read_queued_run_ids
+from app.db.crud.runs import transition_run
 from app.db.engine import checkpoint_wal, make_engine
 from app.db.models import Run
 from app.worker.recovery import end_orphaned_runs, this_host
@@ -213,7 +216,7 @@ class SchedulingRunner(abc.ABC, Generic[JobT]):
         # Marked first: a worker that records one more event sees its run is no longer running and stops.
         for job in jobs:
             with Session(self._engine) as session, session.begin():
-                crud.transition_run(
+                transition_run(
                     session=session,
                     run_id=job.run_id,
                     to="interrupted",
@@ -230,7 +233,7 @@ class SchedulingRunner(abc.ABC, Generic[JobT]):
         self._after_shutdown()
         try:
             checkpoint_wal(self._engine)
-        except Exception:
+        except (SQLAlchemyError, sqlite3.Error):  # the store busy, say: SQLite does it later
             logger.exception("WAL checkpoint at shutdown failed")
         self._engine.dispose()
 
@@ -240,9 +243,10 @@ class SchedulingRunner(abc.ABC, Generic[JobT]):
         while not self._stopping.is_set():
             try:
                 self._tick()
-            except (
-                Exception
-            ):  # e.g. the disk is full, the cluster briefly unreachable: try next tick
+            except Exception:
+                # Broad on purpose: this thread is the only one that starts runs and notices their ends, so
+                # it must outlive a bad tick (a full disk, a store or cluster briefly unreachable, a bug).
+                # Logged; the next tick tries again.
                 logger.exception("scheduler tick failed")
             self._wait()
 
@@ -275,10 +279,10 @@ class SchedulingRunner(abc.ABC, Generic[JobT]):
                 session.scalar(select(Run.cancel_requested).where(Run.id == job.run_id))
             )
             if cancelled:
-                crud.transition_run(
+                transition_run(
                     session=session, run_id=job.run_id, to="cancelled", from_statuses=("running",)
                 )
-            elif crud.transition_run(
+            elif transition_run(
                 session=session,
                 run_id=job.run_id,
                 to="failed",
@@ -319,16 +323,16 @@ class SchedulingRunner(abc.ABC, Generic[JobT]):
         if self._stopping.is_set():
             return
         with Session(self._engine) as session:
-            if not crud.read_queued_run_ids(session=session, limit=1):
+            if not read_queued_run_ids(session=session, limit=1):
                 return
         free = self._free_slots()
         if free <= 0:
             return
         with Session(self._engine) as session:
-            queued = crud.read_queued_run_ids(session=session, limit=free)
+            queued = read_queued_run_ids(session=session, limit=free)
         for run_id in queued:
             with Session(self._engine) as session, session.begin():
-                claimed = crud.claim_run(
+                claimed = claim_run(
                     session=session,
                     run_id=run_id,
                     runner_pid=self._pid,
@@ -344,7 +348,7 @@ class SchedulingRunner(abc.ABC, Generic[JobT]):
 
     def _fail_to_launch(self, run_id: int, reason: str) -> None:
         with Session(self._engine) as session, session.begin():
-            crud.transition_run(
+            transition_run(
                 session=session,
                 run_id=run_id,
                 to="failed",

@@ -59,7 +59,9 @@ class DynamicPBRS(RewardTransform):
 
     def _shaping(self, batch: ShapingBatch) -> tuple[torch.Tensor, torch.Tensor]:
         helper = batch.helper_rewards.sum(-1)
-        episode_step = torch.as_tensor(np.asarray(batch.rollout.episode_step), device=helper.device)
+        episode_step = torch.as_tensor(
+            np.asarray(batch.experience.episode_step), device=helper.device
+        )
         potentials, next_potentials = arrival_potentials(
             helper=helper, episode_step=episode_step, previous_helper=self.previous_helper
         )

@@ -42,5 +42,5 @@ class ContinuousCartPoleEnv(CartPoleEnv):
         self.state = np.array((x, x_dot, theta, theta_dot), dtype=np.float64)
         terminated = bool(abs(x) > self.x_threshold or abs(theta) > self.theta_threshold_radians)
         if self.render_mode == "human":
-            self.render()
+            self.render()  # type: ignore[no-untyped-call]  # gymnasium leaves CartPoleEnv.render unannotated
         return np.array(self.state, dtype=np.float32), 1.0, terminated, False, {}

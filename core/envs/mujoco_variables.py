@@ -163,7 +163,7 @@ def mujoco_observation_names(
     candidates fit (quantities that stayed zero), the one right after the previous component's match wins,
     since observations concatenate blocks of the state in order; otherwise the first in candidate order.
     """
-    model, data = env.unwrapped.model, env.unwrapped.data  # type: ignore[attr-defined]
+    model, data = env.unwrapped.model, env.unwrapped.data  # type: ignore[attr-defined]  # a MujocoEnv
     candidates, values = _candidates(model)
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)

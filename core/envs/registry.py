@@ -79,15 +79,30 @@ def unknown_env_message(env_id: str) -> str:
     )
 
 
+ENV_CONSTRUCTION_ERRORS: tuple[type[Exception], ...] = (
+    gym.error.Error,
+    ImportError,
+    OSError,
+    TypeError,
+)
+"""What making a registered env can raise for reasons of its own: gymnasium's errors (a dependency not
+installed, a render mode it does not offer), a missing module (``phys2d`` needs jax), a missing asset file, a
+keyword its constructor does not take."""
+
+
 def make_env(env_id: str, *, delay: int = 0, **kwargs: Any) -> gym.Env[np.ndarray, Any]:
     """Make one environment: ``gym.make(env_id)``, then the delay wrapper when ``delay > 1``.
 
     Raises:
-        ValueError: the id is not registered with Gymnasium.
+        ValueError: the id is not registered with Gymnasium, or the env cannot be made
+            (:data:`ENV_CONSTRUCTION_ERRORS`, with the original error's type and message).
     """
     if env_id not in gym.registry:
         raise ValueError(unknown_env_message(env_id))
-    env = gym.make(env_id, **kwargs)
+    try:
+        env = gym.make(env_id, **kwargs)
+    except ENV_CONSTRUCTION_ERRORS as error:
+        raise ValueError(f"{env_id!r} cannot be made ({type(error).__name__}: {error})") from error
     if delay > 1:
         env = DelayedReward(env, delay)
     return env

@@ -23,6 +23,17 @@ class ScalarVariable:
 
 
 @dataclass(frozen=True, kw_only=True)
+class BuiltinVariable:
+    """One of the expression language's own variables (``obs``, ``action``, ...) as one environment has it."""
+
+    name: str
+    width: int | None
+    """None: one number per step; n: a vector of n numbers per step."""
+    description: str
+    """What it is on this environment, in words, saying whether it is one number or a vector."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class EnvDescription:
     """The variables of one environment as the expression language and the dashboard see them."""
 
@@ -30,13 +41,88 @@ class EnvDescription:
     action_kind: Literal["discrete", "continuous"]
     obs_dim: int
     action_dim: int
-    """Length of the action vector (1 for a discrete action, which is its integer index)."""
+    """Length of the action array a batch holds (1 for a discrete action, which is its integer index); in
+    helper expressions a discrete action is one number, see :attr:`action_width`."""
     num_actions: int | None
     """Number of discrete actions; None for continuous actions."""
     action_low: tuple[float, ...] | None
     action_high: tuple[float, ...] | None
     scalars: tuple[ScalarVariable, ...]
     max_episode_steps: int | None
+
+    @property
+    def action_width(self) -> int | None:
+        """What ``action`` is in a helper expression: None (one number per step, the index) for a discrete
+        action, so that ``action == 1`` is a reward; ``action_dim`` (a vector) for a continuous one, even of
+        one entry, where ``action[0]`` is the number: the type follows the kind of space, not its size."""
+        return None if self.action_kind == "discrete" else self.action_dim
+
+    def builtin_variables(self) -> tuple[BuiltinVariable, ...]:
+        """``obs``, ``next_obs``, ``action``, ``t`` and ``done`` as this environment has them (the API and the
+        dashboard's variables panel show them)."""
+
+        def observation(name: str) -> str:
+            last = self.obs_dim - 1
+            return f"a vector of {_numbers(self.obs_dim)} per step ({name}[0] to {name}[{last}])"
+
+        one = "one number per step"
+        return (
+            BuiltinVariable(
+                name="obs",
+                width=self.obs_dim,
+                description=f"the observation the action was taken in, {observation('obs')}",
+            ),
+            BuiltinVariable(
+                name="next_obs",
+                width=self.obs_dim,
+                description=f"the observation the action led to, {observation('next_obs')}",
+            ),
+            BuiltinVariable(
+                name="action", width=self.action_width, description=self._action_words()
+            ),
+            BuiltinVariable(
+                name="t",
+                width=None,
+                description=f"the step index within the episode, from 0, {one}",
+            ),
+            BuiltinVariable(
+                name="done",
+                width=None,
+                description=f"1 on the step that ended the episode, else 0, {one}",
+            ),
+        )
+
+    def _action_words(self) -> str:
+        """What ``action`` is, in the words of the variables panel."""
+        if self.action_kind == "discrete":
+            assert self.num_actions is not None
+            last = self.num_actions - 1
+            if last == 0:
+                choices = "always 0"
+            elif last <= 2:
+                choices = ", ".join(str(i) for i in range(last)) + f" or {last}"
+            else:
+                choices = f"0 to {last}"
+            return (
+                f"the index of the action taken ({choices}), one number per step; "
+                "action[0] is the same number"
+            )
+        bounds = ""
+        if self.action_low is not None and self.action_high is not None:
+            lows, highs = set(self.action_low), set(self.action_high)
+            if len(lows) == len(highs) == 1 and np.all(np.isfinite([*lows, *highs])):
+                bounds = f"in [{min(lows):g}, {max(highs):g}]"
+        if self.action_dim == 1:
+            within = f" ({bounds})" if bounds else ""
+            return (
+                f"the action taken, a vector of 1 number per step: action[0] is that number{within}"
+            )
+        within = f", each {bounds}" if bounds else ""
+        return (
+            f"the action taken, a vector of {self.action_dim} numbers per step "
+            f"(action[0] to action[{self.action_dim - 1}]{within}); reduce it to one number with "
+            "sum, mean, norm, max or min"
+        )
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready form (lists and plain numbers only)."""
@@ -53,7 +139,15 @@ class EnvDescription:
                 {"name": s.name, "index": s.index, "description": s.description}
                 for s in self.scalars
             ],
+            "builtin_variables": [
+                {"name": b.name, "width": b.width, "description": b.description}
+                for b in self.builtin_variables()
+            ],
         }
+
+
+def _numbers(count: int) -> str:
+    return f"{count} number{'' if count == 1 else 's'}"
 
 
 RESERVED_NAMES = (

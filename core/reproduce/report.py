@@ -69,7 +69,8 @@ def moving_average(returns: np.ndarray, window: int = MOVING_WINDOW_EPISODES) ->
     cumulative = np.concatenate([[0.0], np.cumsum(returns, dtype=np.float64)])
     index = np.arange(1, len(returns) + 1)
     start = np.maximum(index - window, 0)
-    return (cumulative[index] - cumulative[start]) / (index - start)
+    averages: np.ndarray = (cumulative[index] - cumulative[start]) / (index - start)
+    return averages
 
 
 def curve_on_grid(episodes: list[Episode], grid: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import csv
 import os
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Generator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -117,7 +117,7 @@ def run_reproduction(
     ppo_overrides: Mapping[str, Any] | None = None,
     env_ids: Sequence[str] | None = None,
     only_seeds: Sequence[int] | None = None,
-) -> Iterator[RunProgress]:
+) -> Generator[RunProgress, None, None]:
     """Train every run of ``experiment`` that has no CSV yet, yielding progress after every PPO iteration.
 
     Closing the generator stops the current run (its envs are released; it leaves no CSV, so it is retrained

@@ -3,25 +3,31 @@
 A reward designer types a helper reward such as ``-0.1 * (abs(theta) < 0.05)`` in the browser or through the
 API; it is evaluated millions of times inside training. The text is never run as Python: it is parsed with
 ``ast.parse(source, mode="eval")`` (syntax only), every node is checked against an allow-list, and the tree is
-compiled into small closures that evaluate a whole batch of transitions at once, with numpy or torch.
+compiled into small closures that evaluate a whole batch of transitions at once, in float64 numpy.
 
 The language
 ============
 
-Values are one number per step (a *scalar*) or a fixed-length vector per step (``obs``, ``action``,
-``next_obs`` and elementwise expressions of them). Every number is a float; a discrete action is its integer
-index as a float. A per-step number combines with a vector entry by entry (``obs - theta``); two vectors
-must have the same length. An expression may span several lines (no brackets needed) and carry ``#``
+Values are one number per step (a *scalar*) or a fixed-length vector per step (``obs``, ``next_obs``, a
+continuous ``action`` and elementwise expressions of them). Every number is a float; a discrete action is
+its integer index as a float. A per-step number combines with a vector entry by entry (``obs - theta``); two
+vectors must have the same length. An expression may span several lines (no brackets needed) and carry ``#``
 comments; text outside comments is ASCII.
 
 Variables
     * the environment's named scalars (``theta``, ``torso_z``, ...; see
       :class:`~core.envs.variables.EnvDescription`), and ``next_<name>`` for the same scalar of the next
       observation;
-    * ``obs``, ``next_obs`` (vectors of ``obs_dim``) and ``action`` (a vector of ``action_dim``; 1 for a
-      discrete action). Index them with a constant integer: ``obs[2]``. Negative indices count from the end
-      as in Python (``obs[-1]`` is the last entry); an index outside ``-n .. n-1`` for this environment is an
-      error. Slices and computed indices are not allowed;
+    * ``obs``, ``next_obs`` (vectors of ``obs_dim``) and ``action``. Index them with a constant integer:
+      ``obs[2]``. Negative indices count from the end as in Python (``obs[-1]`` is the last entry); an index
+      outside ``-n .. n-1`` for this environment is an error. Slices and computed indices are not allowed;
+    * ``action`` on a discrete environment (CartPole-v1, Acrobot-v1, ...) is one number per step, the index
+      of the action taken, so ``action == 1`` and ``(theta > 0) == (action > 0.5)`` are rewards as written.
+      ``action[0]`` (and ``action[-1]``) is the same number, and ``sum``, ``mean``, ``max``, ``min`` of it
+      give it back (``norm`` its absolute value), so expressions written when it was a vector of one keep
+      their meaning. On a continuous environment ``action`` is a vector of ``action_dim``, even when that is
+      1 (Pendulum-v1, ContinuousCartPole-v0): write ``action[0]`` for its number. The type follows the kind
+      of action space, not its size, so an expression means the same on every continuous environment;
     * ``t``: the step index within the episode, from 0; ``done``: 1.0 on the step that ended the episode.
 
     The names above and the function names are reserved: an environment scalar that happens to share one
@@ -46,7 +52,8 @@ Domain errors never raise: ``sqrt``/``log`` of a negative number, ``0 ** -1`` or
 and every non-finite output is replaced by 0 and counted (:attr:`HelperOutput.num_nonfinite`), so it never
 reaches the learner. Outputs are then clipped to ``[-OUTPUT_BOUND, OUTPUT_BOUND]`` and counted
 (:attr:`HelperOutput.num_clipped`). The result of the whole expression must be one number per step: a
-constant is broadcast to every step; a vector must be reduced (``mean(abs(action))``).
+constant is broadcast to every step; a vector must be reduced (``mean(abs(action))``), and the refusal of
+one that is not names the reductions and suggests one for the expression.
 
 Errors
 ======
@@ -61,6 +68,7 @@ allowed"), out-of-range indices, a non-constant or too large exponent, and the s
 from __future__ import annotations
 
 import ast
+import dataclasses
 import difflib
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -71,7 +79,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from core.envs.variables import EnvDescription, envs_with_variable
-from core.rewards.array_namespace import NUMPY, Array, ArrayNamespace, namespace_for
+from core.rewards.array_namespace import NUMPY, Array, ArrayNamespace, require_numpy
 from core.rewards.errors import HelperRewardError
 from core.rewards.source import SourceMap, check_tree_size, parse_source, prescan_source
 
@@ -93,18 +101,16 @@ _MAX_SHOWN_NAME = 40  # longer user-typed names are shortened in messages
 
 
 class HelperInputs(NamedTuple):
-    """A batch of ``B`` transitions, all numpy arrays or all torch tensors (never mixed).
+    """A batch of ``B`` transitions, numpy arrays.
 
-    Observations are raw (not normalised). Any numeric dtype is accepted; numpy inputs are evaluated in
-    float64, torch inputs in the observations' floating dtype (or torch's default dtype when they are
-    integers), on their device.
+    Observations are raw (not normalised). Any numeric dtype is accepted; every input is evaluated in float64.
     """
 
     obs: Array
     """``[B, obs_dim]`` observations the actions were taken in."""
     action: Array
     """``[B, action_dim]`` actions; a discrete action is ``[B, 1]`` holding the integer index (``[B]`` is
-    accepted when ``action_dim == 1``)."""
+    accepted when ``action_dim == 1``), which expressions read as one number per step."""
     next_obs: Array
     """``[B, obs_dim]`` observations the actions led to (the final observation when the episode ended)."""
     t: Array
@@ -118,8 +124,7 @@ class HelperOutput:
     """The helper reward of a batch, made safe for the learner."""
 
     values: Array
-    """``(B,)`` float: float64 numpy for numpy inputs, a tensor in the compute dtype for torch inputs; finite
-    and within ``±OUTPUT_BOUND``."""
+    """``(B,)`` float64, finite and within ``±OUTPUT_BOUND``."""
     num_nonfinite: int
     """Rows whose value was NaN or ±inf and was replaced by 0."""
     num_clipped: int
@@ -160,6 +165,15 @@ class _Compiled:
     """The value of a compile-time constant (folded from constant arithmetic); None otherwise."""
     width: int | None
     """None: one number per step; n: a vector of n numbers per step."""
+    from_discrete_action: bool = False
+    """One number per step computed elementwise from a discrete env's bare ``action``, which was a vector of
+    one before it became a number: a reduction gives it back, so ``sum(action ** 2)`` still compiles."""
+
+    def folded(self) -> float:
+        """The constant's value (only for a compile-time constant, whose ``evaluate`` is None)."""
+        if self.constant is None:
+            raise AssertionError("folded() of a sub-expression that is not a constant")
+        return self.constant
 
 
 @dataclass(frozen=True)
@@ -222,7 +236,8 @@ _UNARY_FUNCTIONS: dict[str, Callable[[ArrayNamespace, Array], Array]] = {
     "tanh": lambda ns, x: ns.tanh(x),
     "sign": lambda ns, x: ns.sign(x),
 }
-_REDUCTIONS = ("sum", "mean", "norm")
+_REDUCTIONS = ("sum", "mean", "norm", "max", "min")
+"""The functions that reduce a vector to one number per step, in the order the refusal names them."""
 
 _BINARY_OPERATORS: dict[type[ast.operator], Callable[[ArrayNamespace, Any, Any], Any]] = {
     ast.Add: lambda _ns, a, b: a + b,
@@ -323,6 +338,7 @@ class _Compiler:
         self._loaders: list[Loader] = []
         self._slot_by_key: dict[tuple[str, int | None], int] = {}
         self.uses_random = False
+        # The arrays' own lengths: what an index is checked against (a discrete action is 1 wide there).
         widths = {"obs": env.obs_dim, "next_obs": env.obs_dim, "action": env.action_dim}
         self._vector_widths = widths
         # name -> (input field, column or None for the whole field)
@@ -332,6 +348,9 @@ class _Compiler:
             variables[f"next_{scalar.name}"] = ("next_obs", scalar.index)
         # The language's own names win over an environment scalar that happens to share one.
         variables.update({name: (name, None) for name in _RESERVED_VARIABLES})
+        self._discrete_action = env.action_width is None
+        if self._discrete_action:
+            variables["action"] = ("action", 0)  # the index, one number; shares action[0]'s slot
         for name in HELPER_FUNCTIONS:
             variables.pop(name, None)
         self._variables = variables
@@ -368,10 +387,10 @@ class _Compiler:
     def _runtime(child: _Compiled, width: int | None) -> Evaluate:
         """The child as a closure, shaped to combine with a vector of ``width`` when it is one per step."""
         if child.evaluate is None:
-            constant = child.constant
+            constant = child.folded()
 
             def constant_value(_ctx: _EvalContext) -> float:
-                return constant  # type: ignore[return-value]
+                return constant
 
             return constant_value
         evaluate = child.evaluate
@@ -396,7 +415,7 @@ class _Compiler:
         """``op(ns, *children)`` elementwise: folded when every child is constant, else a closure."""
         width = self._common_width(children, node)
         if all(child.evaluate is None for child in children):
-            return _constant(_fold(op, [child.constant for child in children]))  # type: ignore[misc]
+            return _constant(_fold(op, [child.folded() for child in children]))
         functions = [self._runtime(child, width) for child in children]
         if len(functions) == 1:
             (first,) = functions
@@ -415,7 +434,10 @@ class _Compiler:
             def evaluate(ctx: _EvalContext) -> Array:
                 return op(ctx.ns, *(function(ctx) for function in functions))
 
-        return _Compiled(evaluate=evaluate, constant=None, width=width)
+        from_action = width is None and any(child.from_discrete_action for child in children)
+        return _Compiled(
+            evaluate=evaluate, constant=None, width=width, from_discrete_action=from_action
+        )
 
     # -- dispatch --------------------------------------------------------------------------------------------
 
@@ -468,7 +490,10 @@ class _Compiler:
             raise self._error(f"names starting with '_' are not allowed ({_shown(name)})", node)
         variable = self._variables.get(name)
         if variable is not None:
-            return self._load(*variable)
+            loaded = self._load(*variable)
+            if name == "action" and self._discrete_action:
+                return dataclasses.replace(loaded, from_discrete_action=True)
+            return loaded
         if name in HELPER_FUNCTIONS:
             raise self._error(
                 f"'{name}' is a function; call it, e.g. {HELPER_FUNCTIONS[name].signature}", node
@@ -566,6 +591,13 @@ class _Compiler:
         width = self._vector_widths[target.id]
         index = self._constant_index(node.slice)
         if not -width <= index < width:
+            if target.id == "action" and self._discrete_action:
+                raise self._error(
+                    f"index {index} is out of range for action on {self._env.env_id}: a discrete "
+                    "action is one number per step, the index of the action taken (action or "
+                    "action[0])",
+                    node.slice,
+                )
             raise self._error(
                 f"index {index} is out of range for {target.id} on {self._env.env_id}, which has "
                 f"{width} entr{'y' if width == 1 else 'ies'} (valid: 0 to {width - 1}, or -{width} to -1)",
@@ -577,7 +609,7 @@ class _Compiler:
         if isinstance(node, ast.Slice):
             raise self._error(_REFUSED_NODES[ast.Slice], node)
         negative = isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub)
-        literal = node.operand if negative else node  # type: ignore[attr-defined]
+        literal = node.operand if isinstance(node, ast.UnaryOp) and negative else node
         if not isinstance(literal, ast.Constant) or type(literal.value) is not int:
             raise self._error(
                 "the index must be a constant integer such as obs[2] or obs[-1]", node
@@ -637,10 +669,25 @@ class _Compiler:
     def _reduction(self, name: str, argument: _Compiled, node: ast.Call) -> _Compiled:
         """``sum``/``mean``/``norm``/``min``/``max`` of one vector: one number per step."""
         width = argument.width
+        if width is None and argument.from_discrete_action and argument.evaluate is not None:
+            # The reduction of what was a vector of one entry: that entry (norm: its length).
+            number = argument.evaluate
+            if name != "norm":
+                return _Compiled(evaluate=number, constant=None, width=None)
+
+            def length(ctx: _EvalContext) -> Array:
+                return ctx.ns.abs(number(ctx))
+
+            return _Compiled(evaluate=length, constant=None, width=None)
         if width is None or argument.evaluate is None:
             hint = f" (or {name}(a, b) for two numbers)" if name in ("min", "max") else ""
+            examples = (
+                "obs or abs(next_obs - obs)"
+                if self._discrete_action
+                else "obs, action or abs(action)"
+            )
             raise self._error(
-                f"{name}() of one argument reduces a vector such as obs, action or abs(action); "
+                f"{name}() of one argument reduces a vector such as {examples}; "
                 f"its argument is one number per step{hint}",
                 node,
             )
@@ -730,7 +777,7 @@ def _rand(ctx: _EvalContext) -> Array:
 
 
 class HelperReward:
-    """A compiled helper reward: call it on a batch of transitions (numpy or torch) for ``(B,)`` rewards.
+    """A compiled helper reward: call it on a numpy batch of transitions for ``(B,)`` rewards.
 
     Made by :func:`compile_helper_reward` (or :func:`~core.rewards.validate_helper_reward`). Immutable and
     safe to share between threads; it pickles as its source and environment description and recompiles on
@@ -788,19 +835,20 @@ class HelperReward:
         """Evaluate on a batch.
 
         Args:
-            inputs: ``B`` transitions, all numpy or all torch (see :class:`HelperInputs` for shapes).
+            inputs: ``B`` transitions, numpy arrays (see :class:`HelperInputs` for shapes).
             rng: feeds ``rand()``; required when :attr:`uses_random` (a per-run seeded generator keeps runs
                 reproducible), ignored otherwise.
 
         Returns:
-            ``(B,)`` values (float64 numpy for numpy inputs; a tensor on the inputs' device for torch),
+            ``(B,)`` float64 values,
             finite and within ``±OUTPUT_BOUND``, with the number of rows replaced and clipped.
 
         Raises:
-            ValueError: malformed inputs (mixed array types, wrong shapes) or a missing ``rng``: programming
+            ValueError: malformed inputs (not numpy arrays, wrong shapes) or a missing ``rng``: programming
                 errors of the caller, never caused by the expression.
         """
-        ns = namespace_for(inputs)
+        require_numpy(inputs)
+        ns = NUMPY
         inputs, batch_size = _checked_inputs(inputs, self._env)
         if self._uses_random and rng is None:
             raise ValueError("this helper reward uses rand(): pass rng=np.random.Generator(...)")
@@ -841,6 +889,35 @@ def _checked_inputs(inputs: HelperInputs, env: EnvDescription) -> tuple[HelperIn
     return inputs, batch_size
 
 
+_MAX_EXAMPLE_LENGTH = 60  # a longer expression is not repeated inside the suggestion
+
+
+def _needs_reduction(width: int, root: ast.expr, source_map: SourceMap, env: EnvDescription) -> str:
+    """The refusal of a vector result: the reductions the language has, and one wrapped around the text.
+
+    ``sum`` suits most vectors (a total penalty such as ``sum(abs(action))``); a vector of comparisons reads
+    best as ``max``, 1 when any entry is true. On a continuous env with one action entry, ``action[0]``.
+    """
+    numbers = f"{width} number{'' if width == 1 else 's'}"
+    names = [f"{name}(...)" for name in _REDUCTIONS]
+    message = (
+        f"the expression gives a vector of {numbers} per step; reduce it to one number with "
+        f"{', '.join(names[:-1])} or {names[-1]}"
+    )
+    if width == 1 and env.action_width == 1 and env.obs_dim != 1:  # only action is 1 wide here
+        return f"{message}, or write action[0]: action is a vector of 1 number on {env.env_id}"
+    start, end = source_map.span(root)
+    text = source_map.source[start:end]
+    if "#" in text or "\n" in text or len(text) > _MAX_EXAMPLE_LENGTH:
+        return f"{message}, e.g. sum(...) around the whole expression"
+    logical = isinstance(root, ast.Compare | ast.BoolOp) or (
+        isinstance(root, ast.UnaryOp) and isinstance(root.op, ast.Not)
+    )
+    if logical:
+        return f"{message}, e.g. max({text}) (1 when any entry is true)"
+    return f"{message}, e.g. sum({text})"
+
+
 def compile_helper_reward(source: str, env: EnvDescription) -> HelperReward:
     """Compile a helper-reward expression for one environment's variables.
 
@@ -865,17 +942,13 @@ def compile_helper_reward(source: str, env: EnvDescription) -> HelperReward:
     compiler = _Compiler(env, source_map)
     compiled = compiler.compile(root)
     if compiled.width is not None:
-        raise source_map.error(
-            f"the expression gives a vector of {compiled.width} numbers per step; reduce it to one "
-            "with sum(), mean(), norm(), max() or min()",
-            root,
-        )
+        raise source_map.error(_needs_reduction(compiled.width, root, source_map, env), root)
     evaluate = compiled.evaluate
     if evaluate is None:
-        constant = compiled.constant
+        constant = compiled.folded()
 
         def evaluate(_ctx: _EvalContext) -> float:
-            return constant  # type: ignore[return-value]
+            return constant
 
     return HelperReward(
         source=source,

@@ -70,13 +70,8 @@ def _sample_helper_inputs(env_id: str, num_steps: int, seed: int) -> HelperInput
 def _describe(env_id: str) -> EnvDescription:
     try:
         return describe_env(env_id)
-    except (
-        Exception
-    ) as error:  # unknown id, missing dependency, unsupported spaces: all a 422, not a 500
-        message = (
-            str(error) if isinstance(error, ValueError) else f"{env_id!r} cannot be made: {error}"
-        )
-        raise HelperRewardError(message, 0, 0) from None
+    except ValueError as error:  # unknown id, an env that cannot be made, unsupported spaces
+        raise HelperRewardError(str(error), 0, 0) from None
 
 
 def validate_helper_reward(env_id: str, source: str) -> HelperReward:
@@ -100,8 +95,8 @@ def validate_helper_reward(env_id: str, source: str) -> HelperReward:
     try:
         output = helper(batch, rng=np.random.default_rng(SAMPLE_SEED))
     except (
-        Exception
-    ) as error:  # the dry run exists to turn any failure into a designer-facing refusal
+        ArithmeticError
+    ) as error:  # numpy's own warnings are silenced; what is left is the designer's
         raise HelperRewardError(
             f"the expression failed on a sample batch from {env_id}: {error}", 0, len(source)
         ) from error

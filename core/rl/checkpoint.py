@@ -89,7 +89,7 @@ def load_training_state(path: str | Path, config: TrainConfig) -> dict[str, Any]
     payload = torch.load(Path(path), map_location="cpu", weights_only=True)
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not a RewardLab checkpoint")
-    state = payload.get("training_state")
+    state: dict[str, Any] | None = payload.get("training_state")
     if state is None:
         raise ValueError(f"{path}: the checkpoint holds no training state to resume from")
     saved = {k: v for k, v in payload["config"].items() if k not in RESUME_CONFIG_IGNORED}

@@ -1,9 +1,9 @@
 """Stepping environments and collecting on-policy batches.
 
-``EnvPool`` steps a list of envs synchronously and resets an env on the same step its episode ends, keeping
+``LockstepEnvs`` steps a list of envs synchronously and resets an env on the same step its episode ends, keeping
 the real final observation (so truncated episodes can bootstrap from it). The stack notes measured gymnasium's
 ``SyncVectorEnv`` as no faster than one env here and ``AsyncVectorEnv`` as slower on 2 cores, so envs are
-stepped in-process; gymnasium 1.x's vector envs also reset on the step *after* an episode ends, which this pool
+stepped in-process; gymnasium 1.x's vector envs also reset on the step *after* an episode ends, which this class
 avoids by construction.
 """
 
@@ -32,7 +32,7 @@ class StepResult(NamedTuple):
     truncated: np.ndarray
 
 
-class EnvPool:
+class LockstepEnvs:
     """N environments stepped in lockstep, with same-step autoreset."""
 
     def __init__(
@@ -66,7 +66,7 @@ class EnvPool:
     def step(self, actions: np.ndarray) -> StepResult:
         """Step every env; continuous actions are clipped to the action bounds (CleanRL's ClipAction)."""
         n = self.num_envs
-        obs_dim = self.single_observation_space.shape[0]  # type: ignore[index]
+        obs_dim = self.single_observation_space.shape[0]  # type: ignore[index]  # a Box space: shape is a tuple
         next_obs = np.empty((n, obs_dim))
         final_obs = np.empty((n, obs_dim))
         rewards = np.empty(n)
@@ -92,8 +92,8 @@ class EnvPool:
             env.close()
 
 
-class AsyncEnvPool(EnvPool):
-    """The same pool over gymnasium's ``AsyncVectorEnv`` (one subprocess per env), same-step autoreset.
+class SubprocessEnvs(LockstepEnvs):
+    """The same lockstep envs over gymnasium's ``AsyncVectorEnv`` (one subprocess per env), same-step autoreset.
 
     Worth it only when one env step costs far more than the inter-process round trip: the stack notes measured
     it at 0.4-0.8x of in-process stepping for MuJoCo and 0.14x for CartPole on 2 cores, hence not the default.
@@ -158,18 +158,18 @@ class AsyncEnvPool(EnvPool):
         self.vector.close()
 
 
-def make_env_pool(
+def make_lockstep_envs(
     env_fns: Sequence[Callable[[], gym.Env[np.ndarray, Any]]], *, seed: int, mode: str
-) -> EnvPool:
+) -> LockstepEnvs:
     """``sync`` (in-process, the default) or ``async`` (gymnasium's AsyncVectorEnv) stepping."""
     if mode == "sync":
-        return EnvPool(env_fns, seed=seed)
+        return LockstepEnvs(env_fns, seed=seed)
     if mode == "async":
-        return AsyncEnvPool(env_fns, seed=seed)
+        return SubprocessEnvs(env_fns, seed=seed)
     raise ValueError(f"vector_mode must be 'sync' or 'async', got {mode!r}")
 
 
-class Rollout(NamedTuple):
+class ExperienceBatch(NamedTuple):
     """One on-policy batch, numpy, every array ``[T, N, ...]`` (time × envs)."""
 
     obs_raw: np.ndarray
@@ -196,32 +196,32 @@ class Rollout(NamedTuple):
     """t, the step's index within its episode (0-based)."""
 
 
-class RolloutCollector:
-    """Owns the env pool's current state and collects rollouts with a numpy policy."""
+class ExperienceCollector:
+    """Owns the lockstep envs' current state and collects batches of experience with a numpy policy."""
 
     def __init__(
-        self, pool: EnvPool, normalizer: ObservationNormalizer, rng: np.random.Generator
+        self, envs: LockstepEnvs, normalizer: ObservationNormalizer, rng: np.random.Generator
     ) -> None:
-        self.pool = pool
+        self.envs = envs
         self.normalizer = normalizer
         self.rng = rng
-        self.obs_raw = pool.reset()
-        self.episode_returns = np.zeros(pool.num_envs)
-        self.episode_lengths = np.zeros(pool.num_envs, dtype=np.int64)
+        self.obs_raw = envs.reset()
+        self.episode_returns = np.zeros(envs.num_envs)
+        self.episode_lengths = np.zeros(envs.num_envs, dtype=np.int64)
         self.env_steps = 0
 
-    def collect(self, policy: NumpyPolicy, num_steps: int) -> tuple[Rollout, list[Episode]]:
+    def collect(self, policy: NumpyPolicy, num_steps: int) -> tuple[ExperienceBatch, list[Episode]]:
         """Run ``num_steps`` steps in every env; returns the batch and the episodes that ended."""
-        pool, n = self.pool, self.pool.num_envs
+        envs, n = self.envs, self.envs.num_envs
         obs_dim = self.obs_raw.shape[1]
-        action_dim = 1 if pool.discrete else pool.single_action_space.shape[0]  # type: ignore[index]
+        action_dim = 1 if envs.discrete else envs.single_action_space.shape[0]  # type: ignore[index]  # a Box space: shape is a tuple
         obs_raw = np.empty((num_steps, n, obs_dim))
         next_obs_raw = np.empty((num_steps, n, obs_dim))
         obs = np.empty((num_steps, n, obs_dim), dtype=np.float32)
         next_obs = np.empty((num_steps, n, obs_dim), dtype=np.float32)
         actions = (
             np.empty((num_steps, n), dtype=np.int64)
-            if pool.discrete
+            if envs.discrete
             else np.empty((num_steps, n, action_dim))
         )
         env_actions = np.empty((num_steps, n, action_dim))
@@ -231,14 +231,14 @@ class RolloutCollector:
         episode_ended = np.empty((num_steps, n), dtype=bool)
         episode_step = np.empty((num_steps, n), dtype=np.int64)
         episodes: list[Episode] = []
-        low, high = pool._low, pool._high
+        low, high = envs._low, envs._high
         for t in range(num_steps):
             self.normalizer.update(self.obs_raw)
             obs_t = self.normalizer.normalize(self.obs_raw)
             action = policy.act(obs_t, self.rng)
-            result = pool.step(action)
+            result = envs.step(action)
             obs_raw[t], obs[t], actions[t] = self.obs_raw, obs_t, action
-            env_actions[t] = action[:, None] if pool.discrete else np.clip(action, low, high)
+            env_actions[t] = action[:, None] if envs.discrete else np.clip(action, low, high)
             next_obs_raw[t] = result.final_obs
             rewards[t], true_rewards[t] = result.rewards, result.true_rewards
             ended = result.terminated | result.truncated
@@ -266,7 +266,7 @@ class RolloutCollector:
                 next_obs[t - 1][carried] = obs_t[carried]
         last = ~episode_ended[-1]
         next_obs[-1][last] = self.normalizer.normalize(self.obs_raw)[last]
-        rollout = Rollout(
+        batch = ExperienceBatch(
             obs_raw=obs_raw,
             next_obs_raw=next_obs_raw,
             obs=obs,
@@ -279,4 +279,4 @@ class RolloutCollector:
             episode_ended=episode_ended,
             episode_step=episode_step,
         )
-        return rollout, episodes
+        return batch, episodes

@@ -89,11 +89,12 @@ class ActorCritic(nn.Module):
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         """V(s) of head 0 (PPO's critic), ``[B, D] -> [B]``."""
-        return self.critic(obs)[..., 0]
+        return self.values(obs)[..., 0]
 
     def values(self, obs: torch.Tensor) -> torch.Tensor:
         """Every value head, ``[B, D] -> [B, value_heads]``."""
-        return self.critic(obs)
+        values: torch.Tensor = self.critic(obs)
+        return values
 
     def log_prob_entropy(
         self, obs: torch.Tensor, actions: torch.Tensor
@@ -104,7 +105,7 @@ class ActorCritic(nn.Module):
         is written out, which is several times cheaper than building a ``torch.distributions`` object per
         minibatch: log N(a; mu, sigma) = -sum_i [(a_i - mu_i)^2 / (2 sigma_i^2) + log sigma_i + log(2 pi) / 2].
         """
-        out = self.actor(obs)
+        out: torch.Tensor = self.actor(obs)
         if self.discrete:
             log_probs = torch.log_softmax(out, dim=-1)
             chosen = log_probs.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
@@ -126,7 +127,7 @@ class ActorCritic(nn.Module):
         log_std = self.log_std.expand_as(out)
         fixed_mean, fixed_log_std = out.detach(), log_std.detach()
         # KL(N0 ‖ N1) = log σ1/σ0 + (σ0² + (μ0 − μ1)²) / (2σ1²) − ½, summed over action dimensions.
-        kl = (
+        kl: torch.Tensor = (
             log_std
             - fixed_log_std
             + (torch.exp(2 * fixed_log_std) + (fixed_mean - out).pow(2))
@@ -173,7 +174,7 @@ class NumpyPolicy:
             h = h @ w + b
             if i < last:
                 h = self.activation(h)
-        return h
+        return np.asarray(h)
 
     def act(
         self, obs: np.ndarray, rng: np.random.Generator, *, deterministic: bool = False
@@ -182,15 +183,16 @@ class NumpyPolicy:
         out = self.forward(obs)
         if self.discrete:
             if deterministic:
-                return out.argmax(-1)
+                return np.asarray(np.argmax(out, -1))
             probs = np.exp(out - out.max(-1, keepdims=True))
             cdf = np.cumsum(probs, -1)
             draws = rng.random((out.shape[0], 1)) * cdf[:, -1:]
-            return np.minimum((cdf < draws).sum(-1), out.shape[-1] - 1)
+            return np.asarray(np.minimum(np.sum(cdf < draws, -1), out.shape[-1] - 1))
         if deterministic:
             return out
-        return out + self.std * rng.standard_normal(out.shape)
+        sampled: np.ndarray = out + self.std * rng.standard_normal(out.shape)
+        return sampled
 
 
 def _relu(x: np.ndarray) -> np.ndarray:
-    return np.maximum(x, 0.0)
+    return np.asarray(np.maximum(x, 0.0))

@@ -37,7 +37,7 @@ class RunningMeanStd:
     def load_state_dict(self, state: dict[str, np.ndarray | float]) -> None:
         self.mean = np.asarray(state["mean"], dtype=np.float64).copy()
         self.var = np.asarray(state["var"], dtype=np.float64).copy()
-        self.count = float(state["count"])  # type: ignore[arg-type]
+        self.count = float(state["count"])
 
 
 class ObservationNormalizer:
@@ -58,7 +58,8 @@ class ObservationNormalizer:
         if not self.enabled:
             return obs.astype(np.float32, copy=False)
         scaled = (obs - self.stats.mean) / np.sqrt(self.stats.var + self.epsilon)
-        return np.clip(scaled, -self.clip, self.clip).astype(np.float32)
+        clipped: np.ndarray = np.clip(scaled, -self.clip, self.clip).astype(np.float32)
+        return clipped
 
 
 class ReturnScaler:

@@ -132,7 +132,7 @@ def ppo_update(
             entropy_mean = entropy.mean()
             loss = pg_loss - config.ent_coef * entropy_mean + config.vf_coef * value_term
             optimizer.zero_grad(set_to_none=True)
-            loss.backward()
+            torch.autograd.backward(loss)
             nn.utils.clip_grad_norm_(params, config.max_grad_norm, foreach=True)
             optimizer.step()
             stats += torch.stack(

@@ -9,13 +9,14 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
-from core.config import TrainConfig, num_rollouts
+from core.config import TrainConfig, ppo_iterations
 from core.device import resolve_device
 from core.envs.registry import describe_env, make_env
 from core.envs.variables import EnvDescription
@@ -30,11 +31,11 @@ from core.events import (
 from core.provenance import run_provenance, write_run_config
 from core.rewards.expression import HelperInputs, HelperReward, compile_helper_reward
 from core.rl.checkpoint import load_training_state, save_checkpoint
+from core.rl.experience import ExperienceBatch, ExperienceCollector, make_lockstep_envs
 from core.rl.networks import ActorCritic
 from core.rl.normalization import ObservationNormalizer, ReturnScaler
 from core.rl.ppo import PPOBatch, ppo_update
 from core.rl.returns import gae_advantages
-from core.rl.rollout import Rollout, RolloutCollector, make_env_pool
 from core.rl.transform import RewardTransform, ShapingBatch, TransformContext, one_hot_or_identity
 
 TransformFactory = Callable[[TransformContext], RewardTransform]
@@ -66,15 +67,15 @@ def raise_on_nonfinite_helpers(
 
 
 def num_iterations(config: TrainConfig) -> int:
-    """Rollouts needed to reach ``total_steps`` (rounded up to whole rollouts)."""
-    return num_rollouts(config.total_steps, config.ppo.batch_size)
+    """PPO iterations needed to reach ``total_steps`` (rounded up to whole batches)."""
+    return ppo_iterations(config.total_steps, config.ppo.batch_size)
 
 
 def train_with_transform(
     config: TrainConfig,
     make_transform: TransformFactory,
     resume_from: str | Path | None = None,
-) -> Iterator[Event]:
+) -> Generator[Event, None, None]:
     """Train PPO on the rewards ``make_transform`` decides, yielding an event after every iteration.
 
     ``resume_from`` (a checkpoint of this run) continues the run after the checkpoint's iteration with
@@ -95,7 +96,7 @@ def train_with_transform(
     env_description = describe_env(config.env_id)
     helpers = [compile_helper_reward(h.expression, env_description) for h in config.helpers]
     helper_names = tuple(h.name for h in config.helpers)
-    pool = make_env_pool(
+    envs = make_lockstep_envs(
         [lambda: make_env(config.env_id, delay=config.delay)] * ppo.num_envs,
         # A resumed run's envs get seeds of their own (the iteration's), so its episodes stay reproducible.
         seed=config.seed if resumed is None else config.seed + 1_000 * int(resumed["iteration"]),
@@ -122,7 +123,7 @@ def train_with_transform(
         normalizer = ObservationNormalizer(
             env_description.obs_dim, enabled=ppo.normalize_observations, clip=ppo.obs_clip
         )
-        collector = RolloutCollector(pool, normalizer, rng)
+        collector = ExperienceCollector(envs, normalizer, rng)
         scaler = ReturnScaler(ppo.num_envs, enabled=ppo.normalize_rewards, gamma=ppo.gamma)
         shaped_running = np.zeros(ppo.num_envs)
         recent_returns: deque[float] = deque(maxlen=SUMMARY_WINDOW)
@@ -153,9 +154,9 @@ def train_with_transform(
             lr = ppo.learning_rate * (1.0 - (iteration - 1) / iterations if ppo.anneal_lr else 1.0)
             for group in optimizer.param_groups:
                 group["lr"] = lr
-            rollout, episodes = collector.collect(agent.numpy_policy(), ppo.num_steps)
+            experience, episodes = collector.collect(agent.numpy_policy(), ppo.num_steps)
             batch, helper_stats = shaping_batch(
-                rollout, agent, helpers, helper_names, helper_rng, env_description, device
+                experience, agent, helpers, helper_names, helper_rng, env_description, device
             )
             if config.strict_helpers:
                 raise_on_nonfinite_helpers(helper_stats, helper_names, iteration, ppo.batch_size)
@@ -168,10 +169,12 @@ def train_with_transform(
             train_rewards_np = train_rewards.double().cpu().numpy()
             scale = scaler.observe(
                 transform.normalisation_rewards(batch, train_rewards).double().cpu().numpy(),
-                rollout.episode_ended,
+                experience.episode_ended,
             )
             scaled = (train_rewards * scale).clamp(-ppo.reward_clip, ppo.reward_clip)
-            shaped_returns = _episode_sums(train_rewards_np, rollout.episode_ended, shaped_running)
+            shaped_returns = _episode_sums(
+                train_rewards_np, experience.episode_ended, shaped_running
+            )
 
             # 3. Advantages by GAE with the method's discount, then the PPO update.
             with torch.no_grad():
@@ -220,7 +223,7 @@ def train_with_transform(
                 **shaping_stats,
                 "train/learning_rate": lr,
                 "train/reward_scale": scale,
-                "rollout/primary_reward_mean": float(rollout.rewards.mean()),
+                "rollout/primary_reward_mean": float(experience.rewards.mean()),
                 "rollout/training_reward_mean": float(train_rewards_np.mean()),
                 "rollout/episodes": float(len(episodes)),
                 "time/steps_per_second": (collector.env_steps - steps_at_start)
@@ -276,7 +279,7 @@ def train_with_transform(
             summary["rollout/episode_return"] = float(np.mean(recent_returns))
         yield RunFinished(env_steps=collector.env_steps, summary=summary)
     finally:
-        pool.close()
+        envs.close()
 
 
 def next_checkpoint_step(config: TrainConfig, env_steps: int) -> float:
@@ -299,7 +302,7 @@ def generator_states(
 
 
 def restore_generators(
-    states: dict[str, object],
+    states: dict[str, Any],
     *,
     actions: np.random.Generator,
     helpers: np.random.Generator,
@@ -307,8 +310,8 @@ def restore_generators(
 ) -> None:
     actions.bit_generator.state = states["actions"]
     helpers.bit_generator.state = states["helpers"]
-    shuffle.set_state(states["shuffle"])  # type: ignore[arg-type]
-    torch.set_rng_state(states["torch"])  # type: ignore[arg-type]
+    shuffle.set_state(states["shuffle"])
+    torch.set_rng_state(states["torch"])
 
 
 def transform_context(
@@ -332,7 +335,7 @@ def transform_context(
 
 
 def shaping_batch(
-    rollout: Rollout,
+    experience: ExperienceBatch,
     agent: ActorCritic,
     helpers: Sequence[HelperReward],
     helper_names: tuple[str, ...],
@@ -340,18 +343,18 @@ def shaping_batch(
     env_description: EnvDescription,
     device: torch.device,
 ) -> tuple[ShapingBatch, dict[str, float]]:
-    """Tensors of a rollout, its helper rewards r_h ``[T, N, K]``, and the old log-probs and values."""
-    steps, n = rollout.rewards.shape
+    """Tensors of a collected batch, its helper rewards r_h ``[T, N, K]``, and the old log-probs and values."""
+    steps, n = experience.rewards.shape
     flat = steps * n
     stats: dict[str, float] = {}
     helper_values = np.zeros((steps, n, len(helpers)))
     if helpers:
         inputs = HelperInputs(
-            obs=rollout.obs_raw.reshape(flat, -1),
-            action=rollout.env_actions.reshape(flat, -1),
-            next_obs=rollout.next_obs_raw.reshape(flat, -1),
-            t=rollout.episode_step.reshape(flat).astype(np.float64),
-            done=rollout.episode_ended.reshape(flat).astype(np.float64),
+            obs=experience.obs_raw.reshape(flat, -1),
+            action=experience.env_actions.reshape(flat, -1),
+            next_obs=experience.next_obs_raw.reshape(flat, -1),
+            t=experience.episode_step.reshape(flat).astype(np.float64),
+            done=experience.episode_ended.reshape(flat).astype(np.float64),
         )
         for k, (name, helper) in enumerate(zip(helper_names, helpers, strict=True)):
             output = helper(inputs, rng=helper_rng)
@@ -365,9 +368,9 @@ def shaping_batch(
     def tensor(array: np.ndarray, dtype: torch.dtype = torch.float32) -> torch.Tensor:
         return torch.as_tensor(array, device=device).to(dtype)
 
-    obs = tensor(rollout.obs)
-    next_obs = tensor(rollout.next_obs)
-    actions = tensor(rollout.actions, torch.int64 if agent.discrete else torch.float32)
+    obs = tensor(experience.obs)
+    next_obs = tensor(experience.next_obs)
+    actions = tensor(experience.actions, torch.int64 if agent.discrete else torch.float32)
     with torch.no_grad():
         log_probs, _ = agent.log_prob_entropy(obs.flatten(0, 1), actions.flatten(0, 1))
         all_values = agent.values(obs.flatten(0, 1)).reshape(steps, n, -1)
@@ -375,15 +378,15 @@ def shaping_batch(
     values, next_values = all_values[..., 0], all_next_values[..., 0]
     primary = all_values.shape[-1] > 1
     batch = ShapingBatch(
-        rollout=rollout,
+        experience=experience,
         obs=obs,
         next_obs=next_obs,
         actions=actions,
-        action_features=tensor(one_hot_or_identity(rollout.env_actions, env_description)),
-        primary_rewards=tensor(rollout.rewards),
+        action_features=tensor(one_hot_or_identity(experience.env_actions, env_description)),
+        primary_rewards=tensor(experience.rewards),
         helper_rewards=tensor(helper_values),
-        terminated=tensor(rollout.terminated),
-        episode_ended=tensor(rollout.episode_ended),
+        terminated=tensor(experience.terminated),
+        episode_ended=tensor(experience.episode_ended),
         log_probs=log_probs.reshape(steps, n),
         values=values,
         next_values=next_values,

@@ -1,6 +1,6 @@
 """The pluggable reward transform: what PPO trains on, decided by the method, never by PPO itself.
 
-For every rollout the loop calls, in this order: ``before_policy_update`` (the batch was just collected by the
+For every PPO iteration the loop calls, in this order: ``before_policy_update`` (the batch was just collected by the
 current policy: a method may learn from it before scoring it, as the implicit learner measures its outer
 gradient on fresh data), ``training_rewards`` (what PPO trains on), ``discount()``, PPO's own update, and
 ``after_policy_update`` (learn from the batch PPO just fitted: potentials, z_phi, ...). The primary reward is
@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from core.config import PPOConfig, num_rollouts
+from core.config import PPOConfig, ppo_iterations
 from core.envs.variables import EnvDescription
+from core.rl.experience import ExperienceBatch
 from core.rl.networks import ActorCritic
-from core.rl.rollout import Rollout
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -44,17 +44,18 @@ class TransformContext:
     @property
     def num_iterations(self) -> int:
         """PPO iterations of the run (rollouts, rounded up), for schedules that follow PPO's."""
-        return num_rollouts(self.total_steps, self.ppo.batch_size)
+        return ppo_iterations(self.total_steps, self.ppo.batch_size)
 
 
 @dataclass(frozen=True, kw_only=True)
 class ShapingBatch:
-    """A rollout as torch tensors, flattened over time where the transform needs it, plus helper values.
+    """A collected batch as torch tensors, flattened over time where the transform needs it, plus helper values.
 
     Shapes: ``[T, N]`` unless noted; ``obs`` ``[T, N, D]`` normalised; ``helper_rewards`` ``[T, N, K]``.
     """
 
-    rollout: Rollout
+    experience: ExperienceBatch
+    """The numpy batch these tensors were made from."""
     obs: torch.Tensor
     next_obs: torch.Tensor
     actions: torch.Tensor

@@ -24,13 +24,10 @@ makes PPO's step larger, whatever the primary return gains.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import torch
 
 from core.rl.ppo import clipped_surrogate_loss
 from core.rl.returns import discounted_returns, gae_advantages
-from core.shaping.implicit import MixedVjp, unflatten_vector
 
 DEFAULT_MAX_IMPORTANCE_WEIGHT = 2.0
 """Truncation c of π_θ/π_old. After PPO's clipped epochs most ratios stay within 1 ± ε (ε = 0.2), so c = 2 binds
@@ -291,76 +288,3 @@ def clipped_inner_surrogate(
     if entropy is not None and entropy_coef != 0.0:
         surrogate = surrogate + entropy_coef * entropy.mean()
     return surrogate
-
-
-def directional_log_prob_derivative(
-    log_prob: torch.Tensor, theta: Sequence[torch.Tensor], direction: torch.Tensor
-) -> torch.Tensor:
-    """d_t = u · ∇_θ log π_θ(a_t|s_t) for every sample at once, J u without any per-sample gradient.
-
-    Forward-mode by the double-backward ("transpose") trick: with a dummy cotangent y, Jᵀy is linear in y, and
-    ∇_y (u · Jᵀy) = J u. Two reverse passes over the policy, no ``torch.func`` (which is 2-5x slower here,
-    stack-notes.md, and warns about ``torch.jit`` on first use in torch 2.13).
-
-    Args:
-        log_prob: log π_θ(a_t|s_t), ``[...]``, with a graph to ``theta`` (retained, so call it repeatedly).
-        theta: the current policy parameters.
-        direction: u, flat ``[P_θ]``.
-
-    Returns:
-        d, ``[...]``, detached.
-    """
-    cotangent = torch.zeros_like(log_prob, requires_grad=True)
-    transposed = torch.autograd.grad(
-        log_prob,
-        list(theta),
-        grad_outputs=cotangent,
-        create_graph=True,
-        allow_unused=True,
-        materialize_grads=True,
-    )
-    pieces = unflatten_vector(direction.detach().to(log_prob.dtype), transposed)
-    dot = sum((piece * grad).sum() for piece, grad in zip(pieces, transposed, strict=True))
-    assert isinstance(dot, torch.Tensor)
-    if not dot.requires_grad:
-        # log π does not depend on θ at all.
-        return torch.zeros_like(log_prob).detach()
-    (derivative,) = torch.autograd.grad(dot, cotangent, retain_graph=True)
-    return derivative.detach()
-
-
-def hessian_phi_theta_vjp_by_jvp(
-    *,
-    log_prob: torch.Tensor,
-    theta: Sequence[torch.Tensor],
-    weights: torch.Tensor,
-    shaped_advantages: torch.Tensor,
-    phi: Sequence[torch.Tensor],
-) -> MixedVjp:
-    """u ↦ uᵀB = ∇_φ mean_t c_t A_φ,t with c_t = sg(w_t · u·∇_θ log π(a_t|s_t)), for the raw surrogate.
-
-    Equals ``implicit.hessian_phi_theta_vjp(∇_θL, φ)`` for L = ``inner_surrogate(weights, A_φ)`` (w and log π do
-    not depend on φ; the entropy term drops out of B) without building ∇_θL with a graph, which the ``fisher``
-    solver otherwise does not need.
-
-    Args:
-        log_prob: log π_θ(a_t|s_t) with a graph to θ, ``[...]``; its graph is retained across calls.
-        theta: the current policy parameters.
-        weights: the same ``importance_weights`` the surrogate uses, ``[...]`` (only their values are used).
-        shaped_advantages: A_φ with a graph to φ, ``[...]``; its graph is retained across calls.
-        phi: the reward-model parameters.
-
-    Returns:
-        The mixed product, one detached tensor per φ parameter (zeros where one does not enter).
-    """
-    weight_values = weights.detach()
-
-    def mixed_vjp(u: torch.Tensor) -> list[torch.Tensor]:
-        coefficients = weight_values * directional_log_prob_derivative(log_prob, theta, u)
-        objective = (coefficients * shaped_advantages).mean()
-        gradients = torch.autograd.grad(
-            objective, list(phi), retain_graph=True, allow_unused=True, materialize_grads=True
-        )
-        return [gradient.detach() for gradient in gradients]
-
-    return mixed_vjp

@@ -94,7 +94,10 @@ def unflatten_vector(vector: torch.Tensor, like: Sequence[torch.Tensor]) -> list
             f"vector of shape {tuple(vector.shape)} does not match {sum(sizes)} parameters "
             f"in shapes {[tuple(tensor.shape) for tensor in like]}"
         )
-    return [piece.view_as(tensor) for piece, tensor in zip(vector.split(sizes), like, strict=True)]
+    return [
+        piece.view_as(tensor)
+        for piece, tensor in zip(torch.split(vector, sizes), like, strict=True)
+    ]
 
 
 def gradient_with_graph(

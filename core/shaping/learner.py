@@ -181,7 +181,7 @@ class ImplicitShaping(RewardTransform):
         # One Adam, two step sizes: z̄ (one number per helper, what the verdict reads) moves at its own rate;
         # the networks (δ, g of f, ω of γ_φ) at outer_learning_rate.
         base = self.reward_model.helper_weight_base
-        groups = [{"params": [p for p in self.phi if p is not base]}]
+        groups: list[dict[str, Any]] = [{"params": [p for p in self.phi if p is not base]}]
         if base is not None:
             groups.append(
                 {

@@ -222,7 +222,7 @@ class RewardModel(nn.Module):
         base = self.helper_weight_base.to(obs_norm.dtype)
         if self.helper_weight_net is None:
             return base.expand(*obs_norm.shape[:-1], self.num_helpers)
-        deviation = self.helper_weight_net(self._inputs(obs_norm, action))
+        deviation: torch.Tensor = self.helper_weight_net(self._inputs(obs_norm, action))
         if centre == "batch":
             offset = deviation.reshape(-1, self.num_helpers).mean(0)
         else:
@@ -235,7 +235,7 @@ class RewardModel(nn.Module):
         """δ(s, a) − mean δ over the given states, ``[..., K]`` (None without a state-dependent part)."""
         if self.helper_weight_net is None:
             return None
-        deviation = self.helper_weight_net(self._inputs(obs_norm, action))
+        deviation: torch.Tensor = self.helper_weight_net(self._inputs(obs_norm, action))
         return deviation - deviation.reshape(-1, self.num_helpers).mean(0)
 
     def store_helper_weight_centre(self, obs_norm: torch.Tensor, action: torch.Tensor) -> None:

@@ -250,6 +250,13 @@ class NewRunPage {
       env.action_kind === "discrete"
         ? `discrete, ${env.num_actions} actions`
         : `continuous, ${env.action_dim} dimension${env.action_dim === 1 ? "" : "s"}`;
+    const chip = (name, title) =>
+      h("button", { type: "button", class: "code-chip", title, onclick: () => this.insertIntoExpression(name) }, name);
+    // The language's own variables, as this env has them: whether action is one number (a discrete
+    // index) or a vector is the server's word, so the panel and the compiler cannot disagree.
+    const builtins = (env.builtin_variables ?? []).map((v) =>
+      h("tr", {}, h("td", {}, chip(v.name, "insert into the expression")), h("td", {}, v.description)),
+    );
     setChildren(
       this.variablesHost,
       h("p", { class: "muted small" }, `Observation: ${env.obs_dim} numbers. Action: ${actions}. Click a name to insert it.`),
@@ -264,23 +271,11 @@ class NewRunPage {
             h(
               "tr",
               {},
-              h(
-                "td",
-                {},
-                h(
-                  "button",
-                  {
-                    type: "button",
-                    class: "code-chip",
-                    title: `obs[${v.index}]: insert into the expression`,
-                    onclick: () => this.insertIntoExpression(v.name),
-                  },
-                  v.name,
-                ),
-              ),
+              h("td", {}, chip(v.name, `obs[${v.index}]: insert into the expression`)),
               h("td", {}, v.description, h("span", { class: "muted" }, ` · obs[${v.index}]`)),
             ),
           ),
+          builtins,
         ),
       ),
     );

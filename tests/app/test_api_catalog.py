@@ -119,6 +119,28 @@ def test_any_registered_env_is_described_by_id(client):
     )
 
 
+def test_an_env_says_what_action_is_in_a_helper(client):
+    def action(env_id):
+        builtins = client.get(f"/api/envs/{env_id}").json()["builtin_variables"]
+        assert [b["name"] for b in builtins] == ["obs", "next_obs", "action", "t", "done"]
+        return next(b for b in builtins if b["name"] == "action")
+
+    assert action("CartPole-v1") == {
+        "name": "action",
+        "width": None,
+        "description": "the index of the action taken (0 or 1), one number per step; "
+        "action[0] is the same number",
+    }
+    assert action("Hopper-v5") == {
+        "name": "action",
+        "width": 3,
+        "description": "the action taken, a vector of 3 numbers per step (action[0] to action[2], "
+        "each in [-1, 1]); reduce it to one number with sum, mean, norm, max or min",
+    }
+    pendulum = action("Pendulum-v1")  # unlisted, one continuous entry: still a vector
+    assert pendulum["width"] == 1 and "action[0] is that number" in pendulum["description"]
+
+
 def test_an_unknown_env_id_is_a_404_that_suggests_the_close_ones_and_lists_once(client):
     response = client.get("/api/envs/cartpole-v1")
     assert response.status_code == 404

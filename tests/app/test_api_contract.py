@@ -60,6 +60,9 @@ def test_a_method_a_path_does_not_serve_is_405_with_its_methods(client) -> None:
             "POST",
         ),  # the dashboard's static mount answered 404
         ("PUT", "/api/runs", "GET, POST"),
+        # Not the 422 of PATCH /api/runs/{run_id} for a run_id "estimate":
+        ("PATCH", "/api/runs/estimate", "POST"),
+        ("DELETE", "/api/runs/estimate", "POST"),
     ]:
         answer = client.request(method, path)
         assert answer.status_code == 405, (method, path)

@@ -36,6 +36,32 @@ def test_a_refused_expression_gets_422_with_its_0_based_position(
     assert error["type"] == "helper_reward"
 
 
+def test_a_discrete_action_is_one_number_and_a_vector_result_names_the_reductions(client):
+    samples = [
+        {"obs": [0.0, 0.0, theta, 0.0], "action": index, "next_obs": [0.0] * 4}
+        for theta, index in ((0.1, 1), (0.1, 0), (-0.1, 0), (-0.1, 1))
+    ]
+    body = client.post(
+        "/api/helper-rewards/evaluate",
+        json={
+            "env": "CartPole-v1",
+            "expression": "(theta > 0) == (action > 0.5)",
+            "samples": samples,
+        },
+    ).json()
+    assert body["values"] == [1.0, 0.0, 1.0, 0.0]
+    response = client.post(
+        "/api/helper-rewards/validate", json={"env": "Hopper-v5", "expression": " abs(action)"}
+    )
+    assert response.status_code == 422
+    (error,) = response.json()["detail"]
+    assert error["msg"] == (
+        "the expression gives a vector of 3 numbers per step; reduce it to one number with "
+        "sum(...), mean(...), norm(...), max(...) or min(...), e.g. sum(abs(action))"
+    )
+    assert (error["position"], error["end_position"]) == (1, 12)
+
+
 def test_validate_names_an_unknown_env(client):
     response = client.post(
         "/api/helper-rewards/validate", json={"env": "NoSuchEnv-v0", "expression": "1"}

@@ -146,7 +146,7 @@ def test_rollout_routes_need_the_token(make_settings, make_client, fake_runner):
 def test_unfinished_rollouts_are_failed_at_start_up(make_settings, make_client, fake_runner):
     from sqlalchemy.orm import Session
 
-    from app.db import crud
+    from app.db.crud.rollouts import create_rollout
     from app.db.engine import make_engine
 
     settings = make_settings(viewer=False)
@@ -154,7 +154,7 @@ def test_unfinished_rollouts_are_failed_at_start_up(make_settings, make_client, 
         run = client.post("/api/runs", json=HOPPER_RUN).json()
     engine = make_engine(settings.database_url, pool_size=1)
     with Session(engine) as session, session.begin():
-        crud.create_rollout(
+        create_rollout(
             session=session,
             run_id=run["id"],
             checkpoint="latest",

@@ -10,7 +10,9 @@ from sqlalchemy import func, select
 
 import core
 from app.config import MAX_TOTAL_STEPS
-from app.db import crud
+from app.db.crud.queue import claim_run
+from app.db.crud.recording import record_metrics
+from app.db.crud.runs import transition_run
 from app.db.models import MetricPoint, Run, RunEvent
 
 pytestmark = pytest.mark.all_stores
@@ -43,7 +45,7 @@ def store_metrics(session_factory, run_id, points):
     """``points``: [(env_steps, {key: value}, episodes)] recorded as core's Metrics events."""
     with session_factory() as session, session.begin():
         for iteration, (env_steps, values, episodes) in enumerate(points, start=1):
-            crud.record_metrics(
+            record_metrics(
                 session=session,
                 run_id=run_id,
                 event=core.Metrics(
@@ -288,7 +290,7 @@ def test_cancelling_a_queued_run_cancels_it_at_once(client, fake_runner):
 def test_cancelling_a_running_run_flags_it_for_its_worker(client, session_factory):
     run = client.post("/api/runs", json=run_body()).json()
     with session_factory() as session, session.begin():
-        assert crud.claim_run(
+        assert claim_run(
             session=session, run_id=run["id"], runner_pid=1, host="h", run_dir="/tmp/x"
         )
     body = client.post(f"/api/runs/{run['id']}/cancel").json()
@@ -298,9 +300,7 @@ def test_cancelling_a_running_run_flags_it_for_its_worker(client, session_factor
 def test_cancelling_a_run_that_ended_is_a_conflict(client, session_factory):
     run = client.post("/api/runs", json=run_body()).json()
     with session_factory() as session, session.begin():
-        crud.transition_run(
-            session=session, run_id=run["id"], to="finished", from_statuses=("queued",)
-        )
+        transition_run(session=session, run_id=run["id"], to="finished", from_statuses=("queued",))
     response = client.post(f"/api/runs/{run['id']}/cancel")
     assert response.status_code == 409 and "finished" in response.json()["detail"]
 
@@ -310,9 +310,7 @@ def test_delete_removes_the_run_its_metrics_and_files_then_404(client, session_f
     other = client.post("/api/runs", json=run_body()).json()
     run_dir = settings.artifact_root / str(run["id"])
     with session_factory() as session, session.begin():
-        crud.claim_run(
-            session=session, run_id=run["id"], runner_pid=1, host="h", run_dir=str(run_dir)
-        )
+        claim_run(session=session, run_id=run["id"], runner_pid=1, host="h", run_dir=str(run_dir))
     (run_dir / "checkpoints").mkdir(parents=True)
     (run_dir / "checkpoints" / "step_000000064.pt").write_bytes(b"x")
     store_metrics(session_factory, run["id"], [(64, {"train/value_loss": 1.0}, ())])

@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from app.db import crud
+from app.db.crud.runs import transition_run
 from app.sweeps import sweep_status
 
 HARMFUL = "-0.1*(abs(theta)<0.05)"
@@ -173,7 +173,7 @@ def test_cancelling_a_sweep_cancels_its_active_runs_and_keeps_finished_ones(
             (finished_id, "finished"),
             (running_id, "running"),
         ):
-            assert crud.transition_run(
+            assert transition_run(
                 session=session,
                 run_id=run_id,
                 to=to,
@@ -191,7 +191,7 @@ def test_cancelling_a_sweep_cancels_its_active_runs_and_keeps_finished_ones(
     assert client.get(f"/api/runs/{other['id']}").json()["status"] == "queued"  # not in the sweep
 
     with session_factory() as session, session.begin():
-        crud.transition_run(
+        transition_run(
             session=session, run_id=running_id, to="cancelled", from_statuses=("running",)
         )
     assert client.get(f"/api/sweeps/{sweep['id']}").json()["status"] == "cancelled"

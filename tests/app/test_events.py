@@ -11,7 +11,8 @@ from sqlalchemy import Engine, select
 from sqlalchemy.orm import Session
 
 import core
-from app.db import crud
+from app.db.crud import recording as run_recording
+from app.db.crud.events import append_event, read_events_after
 from app.db.engine import make_engine, read_only
 from app.db.models import RunEvent
 from app.db.schema import upgrade_schema
@@ -67,7 +68,7 @@ def post_run(server, **overrides):
 
 def record_metrics(session_factory, run_id, env_steps, value):
     with session_factory() as session, session.begin():
-        crud.record_metrics(
+        run_recording.record_metrics(
             session=session,
             run_id=run_id,
             event=core.Metrics(
@@ -202,7 +203,7 @@ def follow_events_while_writing(engine: Engine) -> tuple[list[int], list[int]]:
         barrier.wait()
         for i in range(EVENTS_PER_WRITER):
             with Session(engine) as session, session.begin():
-                crud.append_event(
+                append_event(
                     session=session, run_id=1, kind="test", payload={"writer": writer, "i": i}
                 )
                 # The id is taken, the commit is still to come: the window in which another writer's
@@ -218,7 +219,7 @@ def follow_events_while_writing(engine: Engine) -> tuple[list[int], list[int]]:
     while True:
         finished = not any(thread.is_alive() for thread in writers)
         with Session(read_only(engine)) as session, session.begin():
-            batch = [e.id for e in crud.read_events_after(session=session, after_id=cursor)]
+            batch = [e.id for e in read_events_after(session=session, after_id=cursor)]
         seen += batch
         cursor = seen[-1] if seen else cursor
         if finished and not batch:

@@ -25,7 +25,7 @@ from sqlalchemy.orm import Session
 
 import core
 from app.cli import main as cli_main
-from app.db import crud
+from app.db.crud.runs import NewRun, create_run, read_run
 from app.db.engine import make_engine
 from app.db.models import Run
 from app.db.schema import upgrade_schema
@@ -177,7 +177,7 @@ def test_sigterm_to_the_service_interrupts_its_runs_and_stops_its_private_cluste
     wait_until(lambda: not any(pid_alive(pid) for pid in ray_processes), timeout=EXITS_WITHIN_S)
     engine = make_engine(f"sqlite:///{tmp_path / 'app.db'}")
     with Session(engine) as session:
-        run = crud.read_run(session=session, run_id=run_id)
+        run = read_run(session=session, run_id=run_id)
         assert run.status == "interrupted" and "shut down" in run.error
     engine.dispose()
 
@@ -411,7 +411,7 @@ def test_after_an_api_restart_no_ray_run_stays_running(service, tmp_path):
             first.wait(timeout=5)
     engine = make_engine(settings.database_url)
     with Session(engine) as session:
-        row = crud.read_run(session=session, run_id=run_id)
+        row = read_run(session=session, run_id=run_id)
         assert row.status == "running" and row.runner_pid == first.pid
         assert row.worker_host == this_host() and row.worker_pid == run["worker_pid"]
     engine.dispose()
@@ -472,17 +472,15 @@ def test_a_run_asking_for_a_gpu_the_cluster_lacks_stays_queued(service, tmp_path
     engine = make_engine(settings.database_url)
     upgrade_schema(engine)
     with Session(engine) as session, session.begin():
-        run_id = crud.create_run(
+        run_id = create_run(
             session=session,
-            env="CartPole-v1",
-            method="ppo",
-            helpers=[],
-            total_steps=256,
-            seed=1,
-            delay=0,
-            config=dict(TINY_CONFIG),
-            tags=[],
-            notes="",
+            run=NewRun(
+                env="CartPole-v1",
+                method="ppo",
+                total_steps=256,
+                seed=1,
+                config=dict(TINY_CONFIG),
+            ),
         ).id
     runner = RayRunner(
         database_url=settings.database_url,
@@ -494,7 +492,7 @@ def test_a_run_asking_for_a_gpu_the_cluster_lacks_stays_queued(service, tmp_path
         runner.start(run_id)
         wait_until(lambda: "no room for a run" in caplog.text, timeout=30)
         with Session(engine) as session:
-            assert crud.read_run(session=session, run_id=run_id).status == "queued"
+            assert read_run(session=session, run_id=run_id).status == "queued"
         assert runner.status(run_id).state == "not_started"
     finally:
         runner.shutdown()

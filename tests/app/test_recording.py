@@ -7,7 +7,8 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 import core
-from app.db import crud
+from app.db.crud.queue import claim_run, request_cancel
+from app.db.crud.runs import read_run
 from app.db.engine import make_engine
 from app.db.models import MetricPoint, RunEvent
 from app.worker.recording import BatchingRecorder, RunRecorder
@@ -27,7 +28,7 @@ def recorder(client, settings):
     run_id = submit(client)
     engine = make_engine(settings.database_url, pool_size=2)
     with Session(engine) as session, session.begin():
-        crud.claim_run(session=session, run_id=run_id, runner_pid=1, host="h", run_dir="/tmp/x")
+        claim_run(session=session, run_id=run_id, runner_pid=1, host="h", run_dir="/tmp/x")
     yield RunRecorder(engine=engine, run_id=run_id)
     engine.dispose()
 
@@ -56,7 +57,7 @@ def test_events_are_grouped_kept_in_order_and_the_end_is_written_at_once(recorde
             .where(RunEvent.run_id == recorder.run_id, RunEvent.kind == "metrics")
             .order_by(RunEvent.id)
         ).all()
-        run = crud.read_run(session=session, run_id=recorder.run_id)
+        run = read_run(session=session, run_id=recorder.run_id)
     assert [e["iteration"] for e in events] == list(range(1, 101))
     assert run is not None and run.status == "finished" and run.iteration == 100
 
@@ -72,7 +73,7 @@ def test_a_cancel_is_seen_at_the_next_write(recorder):
     batches = BatchingRecorder(recorder, flush_interval_s=3600)
     batches.submit(metrics(1))
     with Session(recorder.engine) as session, session.begin():
-        crud.request_cancel(session=session, run_id=recorder.run_id)
+        request_cancel(session=session, run_id=recorder.run_id)
     assert batches.submit(metrics(2)) is False  # grouped, not written yet
     assert batches.flush() is True
     with Session(recorder.engine) as session:
@@ -89,7 +90,7 @@ def test_a_cancel_is_seen_whatever_the_group_ends_with(recorder, tmp_path):
     checkpoint = core.CheckpointSaved(env_steps=128, path=tmp_path / "step_128.pt")
     assert recorder.record_many([metrics(1), checkpoint]) is False
     with Session(recorder.engine) as session, session.begin():
-        crud.request_cancel(session=session, run_id=recorder.run_id)
+        request_cancel(session=session, run_id=recorder.run_id)
     assert recorder.record_many([metrics(2), checkpoint]) is True
     assert recorder.record_many([checkpoint]) is True
     assert recorder.record_many([metrics(3)]) is True

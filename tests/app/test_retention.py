@@ -8,7 +8,10 @@ import datetime as dt
 from sqlalchemy import func, select
 
 import core
-from app.db import crud
+from app.db.crud.events import prune_events
+from app.db.crud.queue import claim_run
+from app.db.crud.recording import record_metrics
+from app.db.crud.runs import transition_run
 from app.db.models import EpisodePoint, MetricPoint, RunEvent
 from tests.service_fixtures import submit
 
@@ -28,7 +31,7 @@ def age_events(session_factory, seconds):
 def record_iterations(session_factory, run_id, count):
     with session_factory() as session, session.begin():
         for iteration in range(1, count + 1):
-            crud.record_metrics(
+            record_metrics(
                 session=session,
                 run_id=run_id,
                 event=core.Metrics(
@@ -46,12 +49,12 @@ def test_old_metrics_events_are_pruned_and_their_points_stay(client, session_fac
     ended, live = submit(client), submit(client, seed=2)
     record_iterations(session_factory, ended, 30)
     with session_factory() as session, session.begin():
-        crud.transition_run(session=session, run_id=ended, to="finished", from_statuses=("queued",))
+        transition_run(session=session, run_id=ended, to="finished", from_statuses=("queued",))
     age_events(session_factory, 700)
     record_iterations(session_factory, live, 3)  # recent: within the retention
 
     with session_factory() as session, session.begin():
-        pruned = crud.prune_events(session=session, retain_s=600)
+        pruned = prune_events(session=session, retain_s=600)
     assert pruned == 30
     # The old run keeps its lifecycle (created, finished), not its thirty metrics events...
     assert event_kinds(session_factory, ended) == ["status", "status"]
@@ -70,7 +73,7 @@ def test_a_deleted_run_frees_its_rows_and_its_events_after_the_retention(
     record_iterations(session_factory, other, 5)
     run_dir = settings.artifact_root / str(run_id)
     with session_factory() as session, session.begin():
-        crud.claim_run(session=session, run_id=run_id, runner_pid=1, host="h", run_dir=str(run_dir))
+        claim_run(session=session, run_id=run_id, runner_pid=1, host="h", run_dir=str(run_dir))
     (run_dir / "rollouts" / "1").mkdir(parents=True)
     (run_dir / "rollouts" / "1" / "rollout.npz").write_bytes(b"x" * 1000)
 
@@ -85,7 +88,7 @@ def test_a_deleted_run_frees_its_rows_and_its_events_after_the_retention(
     # ... until the retention has passed.
     age_events(session_factory, 700)
     with session_factory() as session, session.begin():
-        crud.prune_events(session=session, retain_s=600)
+        prune_events(session=session, retain_s=600)
     assert event_kinds(session_factory, run_id) == []
     with session_factory() as session:
         remaining = session.scalar(select(func.count()).select_from(RunEvent))

@@ -8,7 +8,7 @@ from sqlalchemy.orm import Session
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from app.cli import main
-from app.db import crud
+from app.db.crud.metrics import read_metric_series
 from app.db.engine import make_engine
 
 FLAGS = ["--env", "CartPole-v1", "--method", "naive", "--steps", "512", "--seed", "1"]
@@ -31,7 +31,7 @@ def trained(tmp_path_factory):
     assert main(["train", *FLAGS, "--db", str(db), "--tensorboard", str(folder / "live")]) == 0
     engine = make_engine(f"sqlite:///{db}", pool_size=1)
     with Session(engine) as session:
-        series = crud.read_metric_series(session=session, run_id=1)
+        series = read_metric_series(session=session, run_id=1)
     engine.dispose()
     return folder, db, series
 

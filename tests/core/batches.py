@@ -72,11 +72,11 @@ def synthetic_batch(
     primary = agent.value_heads > 1
     if helper is None:
         helper = torch.randn(steps, envs, 1, generator=generator, dtype=dtype)
-    rollout = SimpleNamespace(
+    experience = SimpleNamespace(
         episode_step=episode_step if episode_step is not None else np.zeros((steps, envs), np.int64)
     )
     return ShapingBatch(
-        rollout=rollout,  # type: ignore[arg-type]
+        experience=experience,  # type: ignore[arg-type]  # only episode_step is read
         obs=obs,
         next_obs=next_obs,
         actions=actions,

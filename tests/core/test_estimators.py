@@ -11,8 +11,6 @@ import pytest
 import torch
 
 from core.shaping.estimators import (
-    directional_log_prob_derivative,
-    hessian_phi_theta_vjp_by_jvp,
     importance_weights,
     inner_surrogate,
     primary_surrogate,
@@ -237,43 +235,3 @@ def test_inner_surrogate_adds_the_entropy_bonus() -> None:
     assert float(with_entropy) == pytest.approx(0.5 + 0.1 * 0.6)
     with pytest.raises(ValueError, match="must match"):
         primary_surrogate(weights=weights, primary_advantages=advantages[:1])
-
-
-def test_jvp_mixed_term_equals_the_double_backward_mixed_term() -> None:
-    """uᵀB by one forward-mode JVP of log π per sample equals ∇_φ(u · ∇_θL), off-policy (ρ ≠ 1)."""
-    generator = torch.Generator().manual_seed(11)
-    samples, obs_dim, num_actions = 64, 3, 4
-    obs = torch.randn(samples, obs_dim, generator=generator, dtype=DTYPE)
-    actions = torch.randint(num_actions, (samples,), generator=generator)
-    weight_matrix = torch.randn(
-        num_actions, obs_dim, generator=generator, dtype=DTYPE, requires_grad=True
-    )
-    bias = torch.randn(num_actions, generator=generator, dtype=DTYPE, requires_grad=True)
-    theta = [weight_matrix, bias]
-    phi = torch.randn(obs_dim, generator=generator, dtype=DTYPE, requires_grad=True)
-    old_log_prob = torch.log_softmax(
-        torch.randn(samples, num_actions, generator=generator, dtype=DTYPE), 1
-    )
-    old_log_prob = old_log_prob.gather(1, actions[:, None]).squeeze(1)
-
-    def log_prob_fn(params: Sequence[torch.Tensor]) -> torch.Tensor:
-        logits = obs @ params[0].T + params[1]
-        return torch.log_softmax(logits, dim=1).gather(1, actions[:, None]).squeeze(1)
-
-    log_prob = log_prob_fn(theta)
-    weights = importance_weights(log_prob=log_prob, old_log_prob=old_log_prob, max_weight=3.0)
-    shaped = torch.tanh(obs @ phi) * (1.0 + actions.to(DTYPE))  # a φ-dependent A_φ
-    inner = inner_surrogate(weights=weights, shaped_advantages=shaped)
-    double_backward = hessian_phi_theta_vjp(gradient_with_graph(inner, theta), [phi])
-    by_jvp = hessian_phi_theta_vjp_by_jvp(
-        log_prob=log_prob, theta=theta, weights=weights, shaped_advantages=shaped, phi=[phi]
-    )
-    u = torch.randn(weight_matrix.numel() + bias.numel(), generator=generator, dtype=DTYPE)
-    torch.testing.assert_close(by_jvp(u)[0], double_backward(u)[0], rtol=1e-10, atol=1e-12)
-    torch.testing.assert_close(by_jvp(2 * u)[0], 2 * double_backward(u)[0], rtol=1e-10, atol=1e-12)
-    # The per-sample directional derivative itself: u · ∇_θ log π(a_t|s_t).
-    jacobian = torch.autograd.functional.jacobian(
-        lambda w, b: log_prob_fn([w, b]), tuple(p.detach() for p in theta)
-    )
-    dense = torch.cat([jacobian[0].reshape(samples, -1), jacobian[1]], dim=1)
-    torch.testing.assert_close(directional_log_prob_derivative(log_prob, theta, u), dense @ u)

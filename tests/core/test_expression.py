@@ -1,5 +1,5 @@
-"""The helper-reward language: accepted expressions equal hand-written numpy, torch equals numpy, errors point
-at the right text, presets validate on their environments."""
+"""The helper-reward language: accepted expressions equal hand-written numpy, errors point at the right text,
+presets validate on their environments."""
 
 from __future__ import annotations
 
@@ -60,10 +60,6 @@ def random_inputs(env: EnvDescription, seed: int = 0, batch: int = BATCH) -> Hel
     t = rng.integers(0, 500, size=batch).astype(np.float64)
     done = (rng.random(batch) < 0.1).astype(np.float64)
     return HelperInputs(obs=obs, action=action, next_obs=next_obs, t=t, done=done)
-
-
-def to_torch(inputs: HelperInputs, dtype: torch.dtype = torch.float64) -> HelperInputs:
-    return HelperInputs(*(torch.as_tensor(np.array(field), dtype=dtype) for field in inputs))
 
 
 def made_safe(raw: np.ndarray | float, batch: int) -> tuple[np.ndarray, int, int]:
@@ -224,37 +220,6 @@ def test_accepted_expression_equals_numpy_reference(
     assert (output.num_nonfinite, output.num_clipped) == (expected_nonfinite, expected_clipped)
 
 
-@pytest.mark.parametrize(("env_id", "source", "reference"), CASES, ids=CASE_IDS)
-def test_torch_inputs_give_the_numpy_values(env_id: str, source: str, reference: Reference) -> None:
-    env = describe_env(env_id)
-    inputs = random_inputs(env, seed=1)
-    helper = compile_helper_reward(source, env)
-    numpy_output = helper(inputs)
-    torch_output = helper(to_torch(inputs))
-
-    assert isinstance(torch_output.values, torch.Tensor)
-    assert torch_output.values.dtype == torch.float64
-    assert tuple(torch_output.values.shape) == (BATCH,)
-    np.testing.assert_allclose(
-        torch_output.values.numpy(), numpy_output.values, rtol=1e-10, atol=1e-12
-    )
-    assert torch_output.num_nonfinite == numpy_output.num_nonfinite
-    assert torch_output.num_clipped == numpy_output.num_clipped
-
-
-@pytest.mark.parametrize("name", ["cartpole_harmful", "torque_hopper", "cartpole_helpful_penalty"])
-def test_float32_torch_inputs_compute_in_float32(name: str) -> None:
-    preset = HELPER_PRESETS[name]
-    env = describe_env(preset.env_ids[0])
-    inputs = random_inputs(env, seed=2)
-    helper = compile_helper_reward(preset.expression, env)
-    output = helper(to_torch(inputs, torch.float32))
-    assert output.values.dtype == torch.float32
-    # Round the inputs to float32 first, so that only the arithmetic differs.
-    rounded = HelperInputs(*(np.asarray(field, dtype=np.float32) for field in inputs))
-    np.testing.assert_allclose(output.values.numpy(), helper(rounded).values, rtol=1e-6, atol=1e-7)
-
-
 def test_every_function_of_the_language_is_covered_by_a_reference_case() -> None:
     sources = " ".join(source for _, source, _ in CASES)
     missing = [name for name in HELPER_FUNCTIONS if name != "rand" and f"{name}(" not in sources]
@@ -349,10 +314,10 @@ def test_malformed_inputs_raise_a_plain_value_error(field: str, bad: np.ndarray)
     assert not isinstance(caught.value, HelperRewardError)  # a caller's bug, not the designer's
 
 
-def test_mixed_numpy_and_torch_inputs_are_refused() -> None:
+def test_tensor_inputs_are_refused_as_a_caller_error() -> None:
     env = describe_env("CartPole-v1")
     inputs = random_inputs(env, batch=4)
-    with pytest.raises(ValueError, match="all numpy arrays or all torch tensors"):
+    with pytest.raises(ValueError, match="HelperInputs must be numpy arrays, got Tensor"):
         compile_helper_reward("theta", env)(inputs._replace(obs=torch.as_tensor(inputs.obs)))
 
 
@@ -381,15 +346,6 @@ def test_each_rand_call_draws_separately() -> None:
         random_inputs(env), rng=np.random.default_rng(0)
     )
     assert np.count_nonzero(output.values) == BATCH
-
-
-def test_rand_in_torch_uses_the_same_stream_as_numpy() -> None:
-    env = describe_env("Hopper-v5")
-    helper = compile_helper_reward("rand() * mean(action)", env)
-    inputs = random_inputs(env)
-    numpy_values = helper(inputs, rng=np.random.default_rng(3)).values
-    torch_values = helper(to_torch(inputs), rng=np.random.default_rng(3)).values
-    np.testing.assert_allclose(torch_values.numpy(), numpy_values, rtol=1e-12)
 
 
 def test_rand_without_a_generator_is_a_caller_error() -> None:

@@ -11,7 +11,6 @@ import ast
 import time
 
 import numpy as np
-import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -61,11 +60,6 @@ def check_source(source: str, env_id: str) -> None:
         assert np.all(np.isfinite(output.values))
         assert np.all(np.abs(output.values) <= OUTPUT_BOUND)
         assert 0 <= output.num_nonfinite <= 16 and 0 <= output.num_clipped <= 16
-        torch_output = helper(
-            HelperInputs(*(torch.as_tensor(field) for field in batch)), rng=np.random.default_rng(0)
-        )
-        assert tuple(torch_output.values.shape) == (16,)
-        assert bool(torch.isfinite(torch_output.values).all())
     elapsed = time.perf_counter() - start
     assert elapsed < PER_EXAMPLE_BUDGET_S, f"{elapsed * 1e3:.0f} ms for {source[:80]!r}"
 

@@ -94,12 +94,12 @@ def test_reproduce_command_writes_the_report(tmp_path, experiment):
     # Every run is in the run store the dashboard reads, finished, tagged with the experiment and method.
     from sqlalchemy.orm import Session
 
-    from app.db import crud
+    from app.db.crud.runs import read_runs
     from app.db.engine import make_engine
 
     engine = make_engine(f"sqlite:///{tmp_path / 'store.db'}")
     with Session(engine) as session:
-        runs, count = crud.read_runs(session=session, tag=experiment)
+        runs, count = read_runs(session=session, tag=experiment)
         assert count == 5
         assert {run.status for run in runs} == {"finished"}
         assert {run.method for run in runs} == {"ppo", "naive", "dpba", "bipars", "implicit"}

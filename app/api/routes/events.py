@@ -12,7 +12,7 @@ run was queued again to continue from its checkpoint at ``from_step``: points af
 process started), ``cancel_requested`` ``{"run_id"}``, ``updated`` ``{"run_id", "tags", "notes"}`` and
 ``deleted`` ``{"run_id"}``.
 
-``metrics`` events are kept ``event_retention_s`` (:func:`app.db.crud.prune_events`): a reader away for
+``metrics`` events are kept ``event_retention_s`` (:func:`app.db.crud.events.prune_events`): a reader away for
 longer reads the points it missed from ``GET /api/runs/{id}/metrics?after=``.
 """
 
@@ -29,7 +29,7 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
 from app.api.deps import RUN_NOT_FOUND, EngineDep, RunId, SettingsDep, run_or_404
-from app.db import crud
+from app.db.crud.events import latest_event_id, read_events_after
 from app.db.engine import read_only
 
 router = APIRouter(tags=["events"])
@@ -61,12 +61,12 @@ def _start_cursor(engine: Engine, header: str | None, query: int | None) -> int:
     if query is not None:
         return query
     with Session(read_only(engine)) as session, session.begin():
-        return crud.latest_event_id(session=session)
+        return latest_event_id(session=session)
 
 
 def _read_batch(engine: Engine, after_id: int, run_id: int | None) -> list[ServerSentEvent]:
     with Session(read_only(engine)) as session, session.begin():
-        events = crud.read_events_after(
+        events = read_events_after(
             session=session, after_id=after_id, run_id=run_id, limit=BATCH_SIZE
         )
         return [ServerSentEvent(id=str(e.id), event=e.kind, data=e.payload) for e in events]

@@ -26,7 +26,7 @@ from app.checkpoints import (
     returns_at_checkpoints,
     run_folder,
 )
-from app.db import crud
+from app.db.crud import rollouts as rollout_store
 from app.db.models import Rollout, Run
 from app.schemas import RolloutCreate, RolloutPublic, RolloutsPublic, ValidationErrorBody
 from app.viewer.data import RECORDING_FILE, load_rollout
@@ -62,7 +62,7 @@ def rollout_public(rollout: Rollout) -> RolloutPublic:
     return RolloutPublic(
         id=rollout.id,
         run_id=rollout.run_id,
-        status=rollout.status,  # type: ignore[arg-type]
+        status=rollout.status,  # type: ignore[arg-type]  # the store writes ROLLOUT_STATUSES only
         checkpoint=rollout.checkpoint,
         checkpoint_step=rollout.checkpoint_step,
         seed=rollout.seed,
@@ -80,7 +80,7 @@ def rollout_public(rollout: Rollout) -> RolloutPublic:
 
 def _rollout_or_404(session: Session, run_id: int, rollout_id: int) -> Rollout:
     run_or_404(session, run_id)
-    rollout = crud.read_rollout(session=session, run_id=run_id, rollout_id=rollout_id)
+    rollout = rollout_store.read_rollout(session=session, run_id=run_id, rollout_id=rollout_id)
     if rollout is None:
         raise HTTPException(status_code=status.HTTP_404_NOT_FOUND, detail=ROLLOUT_NOT_FOUND)
     return rollout
@@ -106,7 +106,7 @@ def resolve_checkpoint(
             "(or every checkpoint_every_steps).",
         )
     steps = sorted(checkpoints)
-    returns = (
+    returns: list[float | None] = (
         returns_at_checkpoints(session, run, steps) if wanted == "best" else [None] * len(steps)
     )
     chosen = choose_checkpoint(steps, returns, wanted)
@@ -156,7 +156,7 @@ def create_rollout(
         step, path = resolve_checkpoint(
             session, run, Path(settings.artifact_root), rollout_in.checkpoint
         )
-        rollout = crud.create_rollout(
+        rollout = rollout_store.create_rollout(
             session=session,
             run_id=run_id,
             checkpoint=str(rollout_in.checkpoint),
@@ -178,7 +178,7 @@ def read_rollouts(run_id: RunId, session: ReadSessionDep) -> RolloutsPublic:
     """The run's rollouts, newest first."""
     with session.begin():
         run_or_404(session, run_id)
-        rollouts = crud.read_rollouts(session=session, run_id=run_id)
+        rollouts = rollout_store.read_rollouts(session=session, run_id=run_id)
         return RolloutsPublic(data=[rollout_public(r) for r in rollouts], count=len(rollouts))
 
 

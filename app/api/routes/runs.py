@@ -32,10 +32,15 @@ from app.api.deps import (
     run_or_404,
 )
 from app.api.openapi import created_response
-from app.db import crud
+from app.db.crud import metrics as metric_store
+from app.db.crud import queue as run_queue
+from app.db.crud import runs as run_store
+from app.db.crud.driver import runs_version
+from app.db.crud.runs import NewRun
 from app.db.engine import read_only
-from app.db.models import ACTIVE_STATUSES, Run
-from app.run_config import AcceptedRun, RunValidationError, validate_run_request
+from app.db.models import ACTIVE_STATUSES
+from app.run_config import AcceptedRun, validate_run_request
+from app.run_summary import planned_steps
 from app.schemas import (
     ErrorMessage,
     HelperVerdictPublic,
@@ -48,7 +53,6 @@ from app.schemas import (
     RunPublic,
     RunsPublic,
     RunStatus,
-    RunSummary,
     RunUpdate,
     ValidationErrorBody,
     VerdictBands,
@@ -63,104 +67,19 @@ _NOT_FOUND_RESPONSE: dict[int | str, dict[str, Any]] = {
 }
 
 
-def helper_nonfinite_fractions(summary: dict[str, Any], env_steps: int) -> dict[str, float]:
-    """Per helper, the fraction of the run's steps where it was NaN or infinite (and became 0)."""
-    counts = summary.get("helper_nonfinite") or {}
-    return (
-        {name: min(1.0, count / env_steps) for name, count in counts.items()} if env_steps else {}
-    )
-
-
-def broken_helpers(fractions: dict[str, float]) -> list[str]:
-    """The helpers NaN or infinite on more than ``core.HELPER_WARNING_FRACTION`` of the steps."""
-    return [name for name, fraction in fractions.items() if fraction > core.HELPER_WARNING_FRACTION]
-
-
-def run_warnings(fractions: dict[str, float], *, active: bool) -> list[str]:
-    """The broken helpers of a run, each in a sentence."""
-    so_far = " so far" if active else ""
-    return [
-        f"helper {name!r} was NaN or infinite on {fractions[name]:.0%} of the steps{so_far}; those "
-        "values became 0, so it is not the reward that was written (strict_helpers fails such a run "
-        "instead)"
-        for name in broken_helpers(fractions)
-    ]
-
-
 def accept_run(run_in: RunCreate, *, check_device: bool) -> AcceptedRun:
-    """``validate_run_request`` on a request body; its problems as the 422 that lists them all."""
-    try:
-        return validate_run_request(
-            env=run_in.env,
-            method=run_in.method,
-            helpers=[(h.name, h.expression) for h in run_in.helpers],
-            total_steps=run_in.total_steps,
-            seed=run_in.seed,
-            delay=run_in.delay,
-            config=run_in.config,
-            device=run_in.device,
-            strict_helpers=run_in.strict_helpers,
-            check_device=check_device,
-        )
-    except RunValidationError as error:
-        raise HTTPException(
-            status_code=status.HTTP_422_UNPROCESSABLE_CONTENT, detail=error.errors
-        ) from None
-
-
-def planned_steps(resolved_config: dict[str, Any] | None, total_steps: int) -> int | None:
-    """``total_steps`` rounded up to whole rollouts, as the trainer runs them (None without the config)."""
-    if not resolved_config:
-        return None
-    ppo = resolved_config.get("ppo") or {}
-    batch = int(ppo.get("num_envs", 1)) * int(ppo.get("num_steps", 1))
-    return core.num_rollouts(total_steps, batch) * batch
-
-
-def eta_seconds(run: Run, planned: int | None, summary: dict[str, Any]) -> float | None:
-    speed = summary.get("steps_per_second")
-    if run.status != "running" or not speed or not run.env_steps:
-        return None
-    return max(0.0, ((planned or run.total_steps) - run.env_steps) / float(speed))
-
-
-def run_public(run: Run) -> RunPublic:
-    summary = dict(run.summary or {})
-    fractions = helper_nonfinite_fractions(summary, run.env_steps)
-    planned = planned_steps(run.resolved_config, run.total_steps)
-    return RunPublic(
-        id=run.id,
-        status=run.status,  # type: ignore[arg-type]
-        source=run.source,  # type: ignore[arg-type]
-        env=run.env,
-        method=run.method,
-        helpers=run.helpers or [],  # type: ignore[arg-type]
-        total_steps=run.total_steps,
-        env_steps=run.env_steps,
-        iteration=run.iteration,
-        seed=run.seed,
-        delay=run.delay,
-        config=run.config or {},
-        tags=run.tag_names,
-        notes=run.notes,
-        created_at=run.created_at,
-        started_at=run.started_at,
-        finished_at=run.finished_at,
-        heartbeat_at=run.heartbeat_at,
-        error=run.error,
-        worker_pid=run.worker_pid if run.status == "running" else None,
-        cancel_requested=run.cancel_requested,
-        run_dir=run.run_dir,
-        summary=RunSummary.model_validate({**summary, "helper_nonfinite_fraction": fractions}),
-        sweep_id=run.sweep_id,
-        sweep_point=run.sweep_point,
-        resumes=run.resumes or 0,
-        resolved_config=run.resolved_config,  # type: ignore[arg-type]
-        provenance=run.provenance,  # type: ignore[arg-type]
-        planned_steps=planned,
-        eta_seconds=eta_seconds(run, planned, summary),
-        broken_helpers=broken_helpers(fractions),
-        warnings=run_warnings(fractions, active=run.status in ACTIVE_STATUSES),
+    """``validate_run_request`` on a request body (a RunValidationError is the 422 that lists them all)."""
+    return validate_run_request(
+        env=run_in.env,
+        method=run_in.method,
+        helpers=[(h.name, h.expression) for h in run_in.helpers],
+        total_steps=run_in.total_steps,
+        seed=run_in.seed,
+        delay=run_in.delay,
+        config=run_in.config,
+        device=run_in.device,
+        strict_helpers=run_in.strict_helpers,
+        check_device=check_device,
     )
 
 
@@ -189,20 +108,22 @@ def create_run(
     device), and its whole config (``resolved_config``: every hyperparameter) is built once and stored."""
     accepted = accept_run(run_in, check_device=settings.backend == "local")
     with session.begin():
-        run = crud.create_run(
+        run = run_store.create_run(
             session=session,
-            env=run_in.env,
-            method=run_in.method,
-            helpers=[h.model_dump() for h in run_in.helpers],
-            total_steps=run_in.total_steps,
-            seed=run_in.seed,
-            delay=run_in.delay,
-            config=accepted.config,
-            resolved_config=accepted.resolved_config,
-            tags=run_in.tags,
-            notes=run_in.notes,
+            run=NewRun(
+                env=run_in.env,
+                method=run_in.method,
+                helpers=[h.model_dump() for h in run_in.helpers],
+                total_steps=run_in.total_steps,
+                seed=run_in.seed,
+                delay=run_in.delay,
+                config=accepted.config,
+                resolved_config=accepted.resolved_config,
+                tags=run_in.tags,
+                notes=run_in.notes,
+            ),
         )
-        public = run_public(run)
+        public = RunPublic.model_validate(run, from_attributes=True)
     runner.start(public.id)
     response.headers["Location"] = f"/api/runs/{public.id}"
     return public
@@ -221,12 +142,15 @@ def estimate_run(run_in: RunCreate, session: ReadSessionDep) -> RunEstimate:
     """How long the run would take on this service: its planned steps at the median speed of the latest
     finished runs of the same env and method here (of the same env, when there are none). Stores nothing."""
     accepted = accept_run(run_in, check_device=False)
-    planned = planned_steps(accepted.resolved_config, run_in.total_steps) or run_in.total_steps
+    ppo = accepted.resolved_config["ppo"]
+    planned = planned_steps(
+        run_in.total_steps, num_envs=ppo["num_envs"], num_steps=ppo["num_steps"]
+    )
     with session.begin():
-        speeds = crud.recent_speeds(session=session, env=run_in.env, method=run_in.method)
+        speeds = run_store.recent_speeds(session=session, env=run_in.env, method=run_in.method)
         basis = f"{run_in.env} with {run_in.method}"
         if not speeds:
-            speeds = crud.recent_speeds(session=session, env=run_in.env, method=None)
+            speeds = run_store.recent_speeds(session=session, env=run_in.env, method=None)
             basis = f"{run_in.env} (any method)"
     if not speeds:
         return RunEstimate(
@@ -248,10 +172,10 @@ class RunListCache:
     """Serialized ``GET /api/runs`` responses, served again while the store's version is unchanged.
 
     Dashboards poll the list; while runs train it changes a few times a second, and between changes every
-    poll would rebuild the same JSON. The version (:func:`crud.runs_version`) is read in the same snapshot as
-    the list, so a cached body is exactly what a fresh query returned. Concurrent misses for one query share
-    a single rebuild: otherwise each change would make every waiting poller rebuild the list at once.
-    Used from the event loop only (no lock needed).
+    poll would rebuild the same JSON. The version (:func:`app.db.crud.driver.runs_version`) is read in the
+    same snapshot as the list, so a cached body is exactly what a fresh query returned. Concurrent misses for
+    one query share a single rebuild: otherwise each change would make every waiting poller rebuild the list
+    at once. Used from the event loop only (no lock needed).
     """
 
     def __init__(self, size: int = 64) -> None:
@@ -283,7 +207,7 @@ class RunListCache:
                 self._entries.popitem(last=False)
             future.set_result(body)
             return body
-        except BaseException as error:
+        except BaseException as error:  # any end, cancellation included, must wake the waiters
             future.set_exception(error)
             future.exception()  # retrieved: waiters re-raise it; none waiting is not an error
             raise
@@ -315,7 +239,7 @@ async def read_runs(
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Offset = 0,
     sort: Annotated[
-        crud.RunSort, Query(description="Field to sort by; a leading - sorts descending.")
+        run_store.RunSort, Query(description="Field to sort by; a leading - sorts descending.")
     ] = ("-created_at"),
 ) -> Response:
     """Runs, newest first by default, filtered and paged; ``count`` is the number matching the filters."""
@@ -325,10 +249,10 @@ async def read_runs(
         # Version and list from one snapshot, so the body is exactly the state the version names.
         with Session(read_only(engine)) as session, session.begin():
             connection = session.connection()
-            version = crud.runs_version(
+            version = runs_version(
                 dbapi_connection=connection.connection.dbapi_connection, dialect=connection.dialect
             )
-            runs, count = crud.read_runs(
+            runs, count = run_store.read_runs(
                 session=session,
                 status=status_filter or (),
                 env=env,
@@ -339,7 +263,10 @@ async def read_runs(
                 offset=offset,
                 sort=sort,
             )
-            public = RunsPublic(data=[run_public(run) for run in runs], count=count)
+            public = RunsPublic(
+                data=[RunPublic.model_validate(run, from_attributes=True) for run in runs],
+                count=count,
+            )
         return version, public.model_dump_json().encode()
 
     # The version check is a sub-millisecond read that never waits (readers do not wait in WAL mode), so it
@@ -347,7 +274,7 @@ async def read_runs(
     # thread-pool hops and GIL hand-offs would cost more than the read. A rebuild goes to the thread pool.
     dbapi_connection = engine.raw_connection()
     try:
-        version = crud.runs_version(dbapi_connection=dbapi_connection, dialect=engine.dialect)
+        version = runs_version(dbapi_connection=dbapi_connection, dialect=engine.dialect)
     finally:
         dbapi_connection.close()  # back to the pool
     body = await cache.get(key, version, build)
@@ -357,7 +284,7 @@ async def read_runs(
 @router.get("/{run_id}", responses=_NOT_FOUND_RESPONSE)
 def read_run(run_id: RunId, session: ReadSessionDep) -> RunPublic:
     with session.begin():
-        return run_public(run_or_404(session, run_id))
+        return RunPublic.model_validate(run_or_404(session, run_id), from_attributes=True)
 
 
 @router.patch("/{run_id}", responses=_NOT_FOUND_RESPONSE)
@@ -365,8 +292,8 @@ def update_run(run_id: RunId, run_in: RunUpdate, session: SessionDep) -> RunPubl
     """Change a run's tags and/or notes (any status)."""
     with session.begin():
         run = run_or_404(session, run_id)
-        crud.update_run_labels(session=session, run=run, tags=run_in.tags, notes=run_in.notes)
-        return run_public(run)
+        run_store.update_run_labels(session=session, run=run, tags=run_in.tags, notes=run_in.notes)
+        return RunPublic.model_validate(run, from_attributes=True)
 
 
 @router.post(
@@ -387,9 +314,9 @@ def cancel_run(run_id: RunId, session: SessionDep, runner: RunnerDep) -> RunPubl
                 status_code=status.HTTP_409_CONFLICT,
                 detail=f"Run already ended: it is {run.status}",
             )
-        flagged = crud.request_cancel(session=session, run_id=run_id)
+        flagged = run_queue.request_cancel(session=session, run_id=run_id)
         assert flagged is not None  # it exists: read above, in the same write transaction
-        public = run_public(flagged)
+        public = RunPublic.model_validate(flagged, from_attributes=True)
     runner.cancel(run_id)
     return public
 
@@ -420,13 +347,13 @@ def resume_run(run_id: RunId, session: SessionDep, runner: RunnerDep) -> RunPubl
                 "the service cannot resume it",
             )
         try:
-            resumed = crud.resume_run(
+            resumed = run_queue.resume_run(
                 session=session, run_id=run_id, checkpoint_usable=core.checkpoint_resumable
             )
-        except crud.NotResumableError as error:
+        except run_queue.NotResumableError as error:
             raise HTTPException(status_code=status.HTTP_409_CONFLICT, detail=str(error)) from None
         assert resumed is not None  # it exists: read above, in the same write transaction
-        public = run_public(resumed.run)
+        public = RunPublic.model_validate(resumed.run, from_attributes=True)
     runner.start(run_id)
     return public
 
@@ -440,13 +367,13 @@ def delete_run(
         run = run_or_404(session, run_id)
         if run.status in ("queued", "running"):
             # Re-read: the scheduler may have started the run since it was read above.
-            run = crud.request_cancel(session=session, run_id=run_id) or run
+            run = run_queue.request_cancel(session=session, run_id=run_id) or run
         active = run.status == "running"
         run_dir = run.run_dir if run.owns_run_dir else None
     if active:
         runner.cancel(run_id, force=True)
     with session.begin():
-        crud.delete_run(session=session, run_id=run_id)
+        run_store.delete_run(session=session, run_id=run_id)
     if run_dir is not None:
         _remove_run_dir(Path(run_dir), Path(settings.artifact_root))
     return Response(status_code=status.HTTP_204_NO_CONTENT)
@@ -496,7 +423,7 @@ def read_run_metrics(
     """
     with session.begin():
         run_or_404(session, run_id)
-        series = crud.read_metric_series(
+        series = metric_store.read_metric_series(
             session=session, run_id=run_id, keys=_parse_keys(keys), after=after
         )
     last_step = max((steps[-1] for steps, _ in series.values() if steps), default=None)
@@ -518,7 +445,7 @@ def read_run_metrics_csv(run_id: RunId, session: ReadSessionDep) -> StreamingRes
     """Every stored point, one per line: ``key,step,value`` (the metric keys, then the episode series)."""
     with session.begin():
         run_or_404(session, run_id)
-        rows = list(crud.iter_metric_rows(session=session, run_id=run_id))
+        rows = list(metric_store.iter_metric_rows(session=session, run_id=run_id))
 
     def lines() -> Iterator[str]:
         buffer = io.StringIO()
@@ -551,7 +478,7 @@ def read_run_helper_weights(run_id: RunId, session: ReadSessionDep) -> HelperWei
     """
     with session.begin():
         run = run_or_404(session, run_id)
-        helpers = crud.read_helper_weights(session=session, run=run)
+        helpers = metric_store.read_helper_weights(session=session, run=run)
         final = run.status not in ACTIVE_STATUSES
         method = core.METHODS.get(run.method)
     return HelperWeightsPublic(

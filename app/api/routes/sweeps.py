@@ -9,9 +9,10 @@ from sqlalchemy.orm import Session
 
 from app.api.deps import Offset, ReadSessionDep, RunnerDep, SessionDep, SettingsDep, SweepId
 from app.api.openapi import created_response
-from app.db import crud
+from app.db.crud import runs as run_store
+from app.db.crud import sweeps as sweep_store
+from app.db.crud.runs import NewRun
 from app.db.models import Sweep
-from app.run_config import RunValidationError
 from app.schemas import SweepAxisPublic, SweepCreate, SweepPublic, SweepsPublic, ValidationErrorBody
 from app.sweeps import plan_sweep, run_tags, sweep_status
 
@@ -32,7 +33,7 @@ def sweep_public(sweep: Sweep, runs: list[tuple[int, str]]) -> SweepPublic:
         name=sweep.name,
         created_at=sweep.created_at,
         cancelled_at=sweep.cancelled_at,
-        status=sweep_status(counts=counts, cancelled=sweep.cancelled_at is not None),  # type: ignore[arg-type]
+        status=sweep_status(counts=counts, cancelled=sweep.cancelled_at is not None),
         axes=[SweepAxisPublic(**axis) for axis in sweep.axes],
         num_runs=len(runs),
         status_counts=counts,
@@ -42,7 +43,7 @@ def sweep_public(sweep: Sweep, runs: list[tuple[int, str]]) -> SweepPublic:
 
 
 def _sweep_or_404(session: Session, sweep_id: int) -> Sweep:
-    sweep = crud.read_sweep(session=session, sweep_id=sweep_id)
+    sweep = sweep_store.read_sweep(session=session, sweep_id=sweep_id)
     if sweep is None:
         raise HTTPException(status_code=status.HTTP_404_NOT_FOUND, detail=SWEEP_NOT_FOUND)
     return sweep
@@ -73,14 +74,9 @@ def create_sweep(
     The runs are ordinary runs: the launcher starts them as slots free up (``--max-workers`` at a time
     locally; as the cluster has room on Ray), and each can be read, cancelled or deleted on its own.
     """
-    try:
-        plan = plan_sweep(sweep_in, check_device=settings.backend == "local")
-    except RunValidationError as error:
-        raise HTTPException(
-            status_code=status.HTTP_422_UNPROCESSABLE_CONTENT, detail=error.errors
-        ) from None
+    plan = plan_sweep(sweep_in, check_device=settings.backend == "local")
     with session.begin():
-        sweep = crud.create_sweep(
+        sweep = sweep_store.create_sweep(
             session=session,
             name=sweep_in.name,
             spec=sweep_in.model_dump(mode="json"),
@@ -88,20 +84,22 @@ def create_sweep(
         )
         runs = []
         for planned in plan.runs:
-            run = crud.create_run(
+            run = run_store.create_run(
                 session=session,
-                env=planned.env,
-                method=planned.method,
-                helpers=planned.helpers,
-                total_steps=planned.total_steps,
-                seed=planned.seed,
-                delay=planned.delay,
-                config=planned.config,
-                resolved_config=planned.resolved_config,
-                tags=run_tags(sweep_id=sweep.id, base_tags=sweep_in.tags, point=planned.point),
-                notes=sweep_in.notes,
-                sweep_id=sweep.id,
-                sweep_point=planned.point,
+                run=NewRun(
+                    env=planned.env,
+                    method=planned.method,
+                    helpers=planned.helpers,
+                    total_steps=planned.total_steps,
+                    seed=planned.seed,
+                    delay=planned.delay,
+                    config=planned.config,
+                    resolved_config=planned.resolved_config,
+                    tags=run_tags(sweep_id=sweep.id, base_tags=sweep_in.tags, point=planned.point),
+                    notes=sweep_in.notes,
+                    sweep_id=sweep.id,
+                    sweep_point=planned.point,
+                ),
             )
             runs.append((run.id, run.status))
         public = sweep_public(sweep, runs)
@@ -119,8 +117,8 @@ def read_sweeps(
 ) -> SweepsPublic:
     """Sweeps, newest first, each with its runs' ids and status counts."""
     with session.begin():
-        sweeps, count = crud.read_sweeps(session=session, limit=limit, offset=offset)
-        runs = crud.read_sweep_runs(session=session, sweep_ids=[s.id for s in sweeps])
+        sweeps, count = sweep_store.read_sweeps(session=session, limit=limit, offset=offset)
+        runs = sweep_store.read_sweep_runs(session=session, sweep_ids=[s.id for s in sweeps])
         return SweepsPublic(data=[sweep_public(s, runs[s.id]) for s in sweeps], count=count)
 
 
@@ -129,7 +127,7 @@ def read_sweep(sweep_id: SweepId, session: ReadSessionDep) -> SweepPublic:
     """One sweep; its runs in full are ``GET /api/runs?sweep=<id>``."""
     with session.begin():
         sweep = _sweep_or_404(session, sweep_id)
-        runs = crud.read_sweep_runs(session=session, sweep_ids=[sweep_id])[sweep_id]
+        runs = sweep_store.read_sweep_runs(session=session, sweep_ids=[sweep_id])[sweep_id]
         return sweep_public(sweep, runs)
 
 
@@ -138,10 +136,10 @@ def cancel_sweep(sweep_id: SweepId, session: SessionDep, runner: RunnerDep) -> S
     """Cancel every queued or running run of the sweep (ended runs keep their results)."""
     with session.begin():
         sweep = _sweep_or_404(session, sweep_id)
-        flagged = crud.mark_sweep_cancelled(session=session, sweep=sweep)
+        flagged = sweep_store.mark_sweep_cancelled(session=session, sweep=sweep)
     for run_id in flagged:
         runner.cancel(run_id)
     with session.begin():
         sweep = _sweep_or_404(session, sweep_id)
-        runs = crud.read_sweep_runs(session=session, sweep_ids=[sweep_id])[sweep_id]
+        runs = sweep_store.read_sweep_runs(session=session, sweep_ids=[sweep_id])[sweep_id]
         return sweep_public(sweep, runs)

@@ -1,0 +1,199 @@
+"""Metric keys and series: what the charts, the CSV export and the helper-weight verdicts read.
+
+Points are written by :mod:`app.db.crud.recording`; metric key names are stored once (``metric_keys``) and
+points refer to them by id.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections.abc import Iterator, Mapping, Sequence
+from operator import itemgetter
+from typing import Any
+
+from sqlalchemy import insert, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+import core
+from app.db.crud.driver import fetch_tuples
+from app.db.models import EpisodePoint, MetricKey, MetricPoint, Run
+
+EPISODE_RETURN_SERIES = "episode/return"
+EPISODE_LENGTH_SERIES = "episode/length"
+EPISODE_SERIES = (EPISODE_RETURN_SERIES, EPISODE_LENGTH_SERIES)
+"""Series served from ``episode_points`` (one point per finished episode) next to the metric keys."""
+
+HELPER_WEIGHT_KEYS = {
+    "mean": "shaping/helper_weight_mean",
+    "std": "shaping/helper_weight_std",
+    "p10": "shaping/helper_weight_p10",
+    "p90": "shaping/helper_weight_p90",
+    "flipped_fraction": "shaping/helper_weight_flipped_fraction",
+}
+
+
+def metric_key_ids(
+    *, session: Session, names: Sequence[str], cache: dict[str, int] | None = None
+) -> dict[str, int]:
+    """The ids of metric key names, adding the new ones; ``cache`` (name -> id) saves the lookups."""
+    cache = {} if cache is None else cache
+    missing = [name for name in names if name not in cache]
+    if missing:
+        cache.update(
+            session.execute(
+                select(MetricKey.name, MetricKey.id).where(MetricKey.name.in_(missing))
+            ).all()
+        )
+        new = [name for name in missing if name not in cache]
+        if new:
+            try:
+                with session.begin_nested():
+                    session.execute(insert(MetricKey), [{"name": name} for name in new])
+            except IntegrityError:
+                pass  # a concurrent writer added some (only where writers bypass make_engine's lock)
+            cache.update(
+                session.execute(
+                    select(MetricKey.name, MetricKey.id).where(MetricKey.name.in_(new))
+                ).all()
+            )
+    return {name: cache[name] for name in names}
+
+
+def read_metric_keys(*, session: Session, run_id: int) -> list[str]:
+    """The metric keys a run has points for, sorted."""
+    ids = select(MetricPoint.key_id).where(MetricPoint.run_id == run_id).distinct()
+    return list(
+        session.scalars(
+            select(MetricKey.name).where(MetricKey.id.in_(ids)).order_by(MetricKey.name)
+        ).all()
+    )
+
+
+def _metric_columns(
+    *, session: Session, run_id: int, keys: Sequence[str] | None, after: int | None
+) -> dict[str, tuple[list[int], list[float]]]:
+    """Series of the wanted metric keys (all when None), read in one query and split by key."""
+    names_query = select(MetricKey.id, MetricKey.name)
+    if keys is not None:
+        names_query = names_query.where(MetricKey.name.in_(keys))
+    names = dict(session.execute(names_query).all())
+    if not names:
+        return {}
+    query = select(MetricPoint.key_id, MetricPoint.step, MetricPoint.value).where(
+        MetricPoint.run_id == run_id
+    )
+    if keys is not None:
+        query = query.where(MetricPoint.key_id.in_(list(names)))
+    if after is not None:
+        query = query.where(MetricPoint.step > after)
+    rows = fetch_tuples(session, query.order_by(MetricPoint.key_id, MetricPoint.step))
+    if not rows:
+        return {}
+    # Columns by C-level maps (zip(*rows) is four times slower); rows are sorted by key id.
+    key_ids = list(map(itemgetter(0), rows))
+    steps = list(map(itemgetter(1), rows))
+    values = list(map(itemgetter(2), rows))
+    series = {}
+    for key_id in sorted(set(key_ids)):
+        start, end = bisect.bisect_left(key_ids, key_id), bisect.bisect_right(key_ids, key_id)
+        series[names[key_id]] = (list(steps[start:end]), list(values[start:end]))
+    return dict(sorted(series.items()))
+
+
+def read_metric_series(
+    *,
+    session: Session,
+    run_id: int,
+    keys: Sequence[str] | None = None,
+    after: int | None = None,
+) -> dict[str, tuple[list[int], list[float]]]:
+    """``key -> (steps, values)`` in step order, keys sorted; ``keys=None``: every key and episode series."""
+    series: dict[str, tuple[list[int], list[float]]] = {}
+    wanted_metric_keys = None if keys is None else [k for k in keys if k not in EPISODE_SERIES]
+    if wanted_metric_keys is None or wanted_metric_keys:
+        series.update(
+            _metric_columns(session=session, run_id=run_id, keys=wanted_metric_keys, after=after)
+        )
+    wanted_episode_series = (
+        EPISODE_SERIES if keys is None else [k for k in keys if k in EPISODE_SERIES]
+    )
+    if wanted_episode_series:
+        query = select(
+            EpisodePoint.env_steps, EpisodePoint.episode_return, EpisodePoint.length
+        ).where(EpisodePoint.run_id == run_id)
+        if after is not None:
+            query = query.where(EpisodePoint.env_steps > after)
+        episodes = session.execute(query.order_by(EpisodePoint.number)).all()
+        if episodes:
+            episode_steps = [e[0] for e in episodes]
+            if EPISODE_RETURN_SERIES in wanted_episode_series:
+                series[EPISODE_RETURN_SERIES] = (episode_steps, [e[1] for e in episodes])
+            if EPISODE_LENGTH_SERIES in wanted_episode_series:
+                series[EPISODE_LENGTH_SERIES] = (
+                    list(episode_steps),
+                    [float(e[2]) for e in episodes],
+                )
+    return series
+
+
+def iter_metric_rows(*, session: Session, run_id: int) -> Iterator[tuple[str, int, float]]:
+    """Every stored point as ``(key, step, value)``: the metric keys in order, then the episode series."""
+    for key, (steps, values) in read_metric_series(session=session, run_id=run_id).items():
+        yield from ((key, step, value) for step, value in zip(steps, values, strict=True))
+
+
+def read_helper_weights(*, session: Session, run: Run) -> list[dict[str, Any]]:
+    """Per helper of the run: steps, the weight statistics at each (None where one was not reported) and the
+    verdict so far (``core.helper_verdict``; None until two outer steps were logged)."""
+    names = [h["name"] for h in run.helpers]
+    keys = [f"{key}/{name}" for name in names for key in HELPER_WEIGHT_KEYS.values()]
+    series = read_metric_series(session=session, run_id=run.id, keys=keys)
+    result = []
+    for name in names:
+        by_stat = {
+            stat: dict(zip(*series.get(f"{key}/{name}", ([], [])), strict=True))
+            for stat, key in HELPER_WEIGHT_KEYS.items()
+        }
+        steps = sorted(set().union(*by_stat.values()))
+        stats = {stat: [points.get(step) for step in steps] for stat, points in by_stat.items()}
+        result.append(
+            {"name": name, "steps": steps, **stats, "verdict": _verdict(steps, stats, run)}
+        )
+    return result
+
+
+def _verdict(
+    steps: Sequence[int], stats: Mapping[str, Sequence[float | None]], run: Run
+) -> core.HelperVerdict | None:
+    """The verdict on the iterations that logged a mean z (a std where it was logged, as old runs lack it)."""
+    rows = [
+        (step, mean, std)
+        for step, mean, std in zip(steps, stats["mean"], stats["std"], strict=True)
+        if mean is not None
+    ]
+    if not rows:
+        return None
+    stds = [std for _, _, std in rows]
+    config = run.config or {}
+    defaults = core.PPOConfig()
+    batch_size = int(config.get("num_envs", defaults.num_envs)) * int(
+        config.get("num_steps", defaults.num_steps)
+    )
+    return core.helper_verdict(
+        [float(step) for step, _, _ in rows],
+        [float(mean) for _, mean, _ in rows],
+        None
+        if any(std is None for std in stds)
+        else [float(std) for std in stds if std is not None],
+        batch_size=batch_size,
+    )
+
+
+def read_metric_points(*, session: Session, run_id: int, key: str) -> list[tuple[int, float]]:
+    """``(step, value)`` of one metric series of a run, in step order."""
+    steps_values = read_metric_series(session=session, run_id=run_id, keys=[key]).get(key)
+    if steps_values is None:
+        return []
+    steps, values = steps_values
+    return list(zip(steps, values, strict=True))
