@@ -51,7 +51,7 @@ export class HyperparameterForm {
     this.updateCount();
   }
 
-  /** Replace the values kept (a preset's config); the next render shows them. */
+  /** Replace the values kept (a preset's config, a cloned run's); the next render shows them. */
   setValues(values) {
     this.values = { ...values };
   }
@@ -122,8 +122,13 @@ export class HyperparameterForm {
     return wrapper;
   }
 
+  /** How many of the shown hyperparameters differ from their defaults. */
+  changedCount() {
+    return [...this.inputs.values()].filter((i) => i.isChanged()).length;
+  }
+
   updateCount() {
-    const changed = [...this.inputs.values()].filter((i) => i.isChanged()).length;
+    const changed = this.changedCount();
     this.count.textContent = changed ? `${changed} changed` : "all defaults";
   }
 

@@ -1,24 +1,43 @@
 // New run: pick an environment, a method (or a preset of the paper), write helper rewards with live
 // validation and a value preview, set the budget and any hyperparameter, and press "Start run".
+// #/new?clone=<run id> opens it filled with that run's settings ("Clone run" on the run page); starting it
+// makes a new run.
 
-import { ApiError, createRun, estimateRun, listHelperFunctions } from "../api.js";
+import { ApiError, createRun, estimateRun, getRun, listHelperFunctions } from "../api.js";
 import { describeEnv, getEnvs, getMethods, getPresets, getRegisteredEnvIds } from "../catalog.js";
 import { debounce, field, h, setChildren } from "../dom.js";
 import { formatDuration, formatSteps } from "../format.js";
+import { cloneOfRun, describeValue, hyperparametersNotCarried, notCarriedSentence } from "../runClone.js";
 import { HelperRow, previewSamples } from "./helperRow.js";
 import { HyperparameterForm } from "./hyperparameterForm.js";
 
 const DEFAULT_HELPER = { name: "upright", expression: "" };
 
 export async function mount(root, { navigate, query }) {
-  document.title = "New run · RewardLab";
-  const [envs, methods, presets] = await Promise.all([getEnvs(), getMethods(), getPresets()]);
-  const page = new NewRunPage(root, { envs, methods, presets, navigate, env: query?.get("env") });
+  const cloneId = query?.get("clone") || null;
+  document.title = cloneId ? `Clone of run ${cloneId} · RewardLab` : "New run · RewardLab";
+  const [envs, methods, presets, clone] = await Promise.all([getEnvs(), getMethods(), getPresets(), cloneId && loadClone(cloneId)]);
+  const page = new NewRunPage(root, { envs, methods, presets, navigate, env: query?.get("env"), clone });
   return () => page.destroy();
 }
 
+/** The run `runId` as the form's values (see runClone.js), or `{sourceId, missing}` when it cannot be read. */
+async function loadClone(runId) {
+  let run;
+  try {
+    run = await getRun(runId);
+  } catch (error) {
+    if (error instanceof ApiError && (error.status === 404 || error.status === 422)) {
+      return { sourceId: runId, missing: `Run #${runId} was not found, so there is nothing to clone: the form starts from scratch.` };
+    }
+    throw error;
+  }
+  const [methods, envIds] = await Promise.all([getMethods(), getRegisteredEnvIds()]);
+  return cloneOfRun(run, { methods, envIds });
+}
+
 class NewRunPage {
-  constructor(root, { envs, methods, presets, navigate, env }) {
+  constructor(root, { envs, methods, presets, navigate, env, clone = null }) {
     this.root = root;
     this.envs = envs;
     this.initialEnv = env || envs[0]?.id || "CartPole-v1";
@@ -30,8 +49,10 @@ class NewRunPage {
     this.lastFocusedRow = null;
     this.samplesFor = previewSamples();
     this.destroyed = false;
-    this.render();
-    this.addRow(DEFAULT_HELPER);
+    this.clone = clone && !clone.missing ? clone : null;
+    this.render(clone);
+    if (this.clone) this.applyClone(this.clone);
+    else this.addRow(DEFAULT_HELPER);
     this.onEnvChange();
     this.onMethodChange();
     this.loadFunctions();
@@ -65,7 +86,7 @@ class NewRunPage {
     return this.methods.find((m) => m.id === this.methodSelect.value);
   }
 
-  render() {
+  render(clone) {
     this.presetSelect = h("select", { id: "preset" }, h("option", { value: "" }, "None: start from scratch"));
     const byExperiment = new Map();
     for (const preset of this.presets) {
@@ -210,6 +231,7 @@ class NewRunPage {
         { class: "page-header" },
         h("div", {}, h("h1", {}, "New run"), h("p", { class: "subtitle" }, "Design helper rewards and let the learner keep, fade or flip them.")),
       ),
+      (this.cloneBannerEl = clone ? this.cloneBanner(clone) : null),
       h("div", { class: "new-run-grid" }, form, aside),
     );
   }
@@ -319,12 +341,19 @@ class NewRunPage {
     this.helpersNote.hidden = usesHelpers;
     this.helpersNote.textContent = usesHelpers ? "" : `${method.id} trains on the primary reward only: helpers are stored with the run but not used.`;
     this.hyperparameters.render(method);
+    if (this.clone) {
+      this.updateCloneNote(method);
+      // Once: the clone's hyperparameters that differ from the defaults are in sight.
+      if (!this.cloneCardShown && this.hyperparameters.changedCount() > 0) this.hyperparameters.el.open = true;
+      this.cloneCardShown = true;
+    }
   }
 
   applyPreset(presetId) {
     const preset = this.presets.find((p) => p.id === presetId);
     this.presetHint.textContent = preset ? preset.description : "";
     if (!preset) return;
+    this.leaveClone();
     const run = preset.run;
     this.envSelect.value = run.env;
     this.methodSelect.value = run.method;
@@ -342,6 +371,64 @@ class NewRunPage {
     for (const helper of helpers) this.addRow(helper);
     this.onMethodChange();
     this.onEnvChange();
+  }
+
+  // --- clone of a run -----------------------------------------------------------------------------------
+
+  /** What the page says of a clone: where it comes from, what keeps it from training as its original did. */
+  cloneBanner(clone) {
+    if (clone.missing) {
+      return h("section", { class: "clone-banner missing", "data-testid": "clone-banner", role: "alert" }, h("p", {}, clone.missing));
+    }
+    const id = clone.sourceId;
+    const settings = notCarriedSentence(clone.notCarried);
+    this.cloneHyperparametersNote = h("p", { class: "clone-not-carried", "data-testid": "clone-hyperparameters-not-carried", hidden: true });
+    return h(
+      "section",
+      { class: "clone-banner", "data-testid": "clone-banner", "aria-label": `Clone of run ${id}` },
+      h("p", { class: "clone-title" }, "Cloned from ", h("a", { href: `#/runs/${id}` }, `run #${id}`), " — edit and start."),
+      h("p", { class: "muted small" }, `Starting makes a new run; run #${id} stays as it is.`),
+      clone.problems.length ? h("ul", { class: "clone-problems", role: "alert" }, clone.problems.map((p) => h("li", {}, p))) : null,
+      this.cloneHyperparametersNote,
+      settings ? h("p", { class: "clone-not-carried muted small", "data-testid": "clone-settings-not-carried" }, settings) : null,
+    );
+  }
+
+  /** Fill the form with the clone's values (its hyperparameters show once the method's card renders). */
+  applyClone(clone) {
+    const { values } = clone;
+    this.envSelect.value = values.env;
+    if (values.method) this.methodSelect.value = values.method;
+    this.stepsInput.value = String(values.total_steps);
+    this.seedInput.value = String(values.seed);
+    this.delayInput.value = String(values.delay);
+    if (values.device !== null) this.deviceInput.value = values.device;
+    if (values.strict_helpers !== null) this.strictInput.checked = values.strict_helpers;
+    this.tagsInput.value = values.tags.join(", ");
+    this.notesInput.value = values.notes;
+    this.hyperparameters.setValues(clone.hyperparameters);
+    for (const helper of values.helpers) this.addRow(helper);
+  }
+
+  /** A preset replaces every field: the form is no longer a clone (nor is its URL). */
+  leaveClone() {
+    if (!this.cloneBannerEl) return;
+    this.cloneBannerEl.remove();
+    this.cloneBannerEl = null;
+    this.clone = null;
+    document.title = "New run · RewardLab";
+    history.replaceState(null, "", "#/new");
+  }
+
+  /** Say which of the clone's hyperparameters the chosen method has no field for (the new run lacks them). */
+  updateCloneNote(method) {
+    if (!this.clone || !this.cloneHyperparametersNote) return;
+    const left = hyperparametersNotCarried(this.clone.hyperparameters, method);
+    this.cloneHyperparametersNote.hidden = left.length === 0;
+    const methodName = method ? method.id : "the chosen method";
+    this.cloneHyperparametersNote.textContent = left.length
+      ? `Not carried: ${left.map(({ name, value }) => `${name} ${describeValue(value)}`).join(", ")} (${methodName} has no such hyperparameter).`
+      : "";
   }
 
   // --- helper rows --------------------------------------------------------------------------------------

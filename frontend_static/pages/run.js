@@ -267,6 +267,8 @@ class RunPage {
           "div",
           { class: "header-actions" },
           this.viewerButton,
+          // Edit and rerun: the new-run form, filled with this run's settings (it fetches the run itself).
+          h("a", { class: "btn btn-secondary", href: `#/new?clone=${run.id}`, title: "Open the new-run form filled with this run's settings" }, "Clone run"),
           h("a", { class: "btn btn-secondary", href: runMetricsCsvUrl(run.id), download: `run-${run.id}-metrics.csv` }, "Download CSV"),
           this.resumeButton,
           this.cancelButton,
