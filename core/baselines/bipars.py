@@ -29,7 +29,7 @@ class BiparsConfig:
     outer_surrogate: Literal["ppo", "raw"] = _IMPLICIT_DEFAULTS.outer_surrogate
     """The inner objective differentiated: ppo (PPO's clipped surrogate on its scaled, per-minibatch standardised advantages, as the update really was) or raw (unclipped, unstandardised: the biased ablation)."""
     outer_gradient_batch: Literal["next", "same"] = _IMPLICIT_DEFAULTS.outer_gradient_batch
-    """Where g_p is measured: next (the following rollout, collected by the updated policy: unbiased) or same (the batch PPO just fitted, importance-weighted: biased)."""
+    """Where g_p is measured: next (the following batch, collected by the updated policy: unbiased) or same (the batch PPO just fitted, importance-weighted: biased)."""
     outer_learning_rate: float = _IMPLICIT_DEFAULTS.outer_learning_rate
     """Adam step size of the reward networks (the state-dependent part of z_phi)."""
     helper_weight_learning_rate: float = _IMPLICIT_DEFAULTS.helper_weight_learning_rate

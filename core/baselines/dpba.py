@@ -7,9 +7,9 @@
 At the TD fixed point Φ(s, a) = −r_h(s, a) + γ E_π[Φ(s', a')], so E_π[F | s, a] = r_h(s, a): the advice is the
 helper in expectation, delivered as a potential difference. Several helpers are summed into one r_h.
 
-The next action a'. Inside a rollout it is the action the policy really took next (SARSA). Where none was taken,
-at a time-limit truncation (the final observation is never acted on) and at the rollout's last row (its next
-action belongs to the next rollout), Φ(s', a') is replaced by its expectation under the current policy:
+The next action a'. Inside a batch it is the action the policy really took next (SARSA). Where none was taken,
+at a time-limit truncation (the final observation is never acted on) and at the batch's last row (its next
+action belongs to the next batch), Φ(s', a') is replaced by its expectation under the current policy:
 Σ_a π(a|s') Φ(s', a) for discrete actions (expected SARSA, exact) and Φ(s', μ(s')) at the policy's mean action,
 clipped to the action bounds, for continuous ones. Both are deterministic, so no sampler is needed. The policy
 is the agent handed to ``after_policy_update``; before the first update Φ ≡ 0 (zero-initialised last layer),
@@ -24,9 +24,9 @@ from typing import Any
 import torch
 from torch import nn
 
-from core.baselines.potentials import potential_based_shaping
+from core.baselines.potentials import PotentialShaping
 from core.rl.networks import ActorCritic, mlp
-from core.rl.transform import RewardTransform, ShapingBatch, TransformContext
+from core.rl.transform import ShapingBatch, TransformContext
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -36,7 +36,7 @@ class DPBAConfig:
     potential_learning_rate: float = 1e-3
     """Adam step size of the potential network Phi(s, a)."""
     potential_steps: int = 32
-    """Full-batch semi-gradient TD (SARSA) steps on Phi per rollout; targets are recomputed at every step."""
+    """Full-batch semi-gradient TD (SARSA) steps on Phi per batch; targets are recomputed at every step."""
     potential_hidden_sizes: tuple[int, ...] = (64, 64)
     """Hidden widths of the tanh MLP Phi(s, a) on [normalised obs, action features]."""
 
@@ -137,7 +137,7 @@ def fit_potential(
 # -- the transform ---------------------------------------------------------------------------------------------
 
 
-class DPBAShaping(RewardTransform):
+class DPBAShaping(PotentialShaping):
     """PPO on r_p + γ Φ(s', a') − Φ(s, a), Φ learned by SARSA on −Σ_i r_h,i after every PPO update."""
 
     def __init__(self, context: TransformContext, config: DPBAConfig) -> None:
@@ -202,7 +202,7 @@ class DPBAShaping(RewardTransform):
         boundary_x, boundary_w = self._boundary_candidates(
             batch.next_obs.flatten(0, 1), feats.flatten(0, 1)
         )
-        # The action really taken at t + 1, where step t + 1 continues the same episode in this rollout.
+        # The action really taken at t + 1, where step t + 1 continues the same episode in this batch.
         taken = torch.cat([obs, feats], -1)
         has_next = torch.zeros(steps, n, dtype=torch.bool, device=obs.device)
         has_next[:-1] = batch.episode_ended[:-1] == 0
@@ -220,7 +220,8 @@ class DPBAShaping(RewardTransform):
 
     # -- what PPO sees -----------------------------------------------------------------------------------------
 
-    def _shaping(self, batch: ShapingBatch) -> tuple[torch.Tensor, torch.Tensor]:
+    def potentials(self, batch: ShapingBatch) -> tuple[torch.Tensor, torch.Tensor]:
+        """Φ(s, a) of each step and the expected Φ(s', a') of where it arrives (−Φ(s, a) at termination follows)."""
         steps, n = batch.primary_rewards.shape
         inputs = torch.cat([batch.obs, batch.action_features], -1).flatten(0, 1)
         candidates, weights = self._next_candidates(batch)
@@ -229,18 +230,7 @@ class DPBAShaping(RewardTransform):
             next_potentials = expected_potential(
                 self.potential(candidates).squeeze(-1), weights
             ).reshape(steps, n)
-        shaping = potential_based_shaping(
-            potentials=potentials,
-            next_potentials=next_potentials,
-            terminated=batch.terminated,
-            gamma=self.context.gamma,
-        )
-        return shaping, potentials
-
-    def training_rewards(self, batch: ShapingBatch) -> torch.Tensor:
-        """r_p + F with F = γ Φ(s', a') − Φ(s, a) (−Φ(s, a) at termination)."""
-        shaping, _ = self._shaping(batch)
-        return batch.primary_rewards + shaping
+        return potentials, next_potentials
 
     # -- learning the potential --------------------------------------------------------------------------------
 
@@ -249,7 +239,7 @@ class DPBAShaping(RewardTransform):
     ) -> dict[str, float]:
         del reward_scale  # Φ learns the raw helper; PPO scales r_p + F as a whole
         self.agent = agent
-        shaping, potentials = self._shaping(batch)
+        shaping, potentials = self.shaping(batch)
         stats = {
             "shaping/potential_mean": float(potentials.mean()),
             "shaping/shaping_reward_mean": float(shaping.mean()),

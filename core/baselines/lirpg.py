@@ -123,7 +123,7 @@ def lookahead_extrinsic_loss(
 
     Args:
         agent: the actor-critic at θ (after PPO's update); its critic values come from ``batch``.
-        batch: the rollout (normalised obs, actions, old log-probs, PPO critic values, termination flags).
+        batch: the collected batch (normalised obs, actions, old log-probs, PPO critic values, termination flags).
         training_rewards: r_mix with a graph to η, ``[T, N]``.
         extrinsic_advantages: Â_ex, standardised and detached, ``[T, N]``.
         reward_scale: the scale PPO applied to this batch's training rewards.

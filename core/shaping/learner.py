@@ -61,7 +61,7 @@ class ImplicitShapingConfig:
     outer_surrogate: Literal["ppo", "raw"] = "ppo"
     """The inner objective differentiated: ppo (PPO's clipped surrogate on its scaled, per-minibatch standardised advantages, as the update really was) or raw (unclipped, unstandardised: the biased ablation)."""
     outer_gradient_batch: Literal["next", "same"] = "next"
-    """Where g_p is measured: next (the following rollout, collected by the updated policy: unbiased) or same (the batch PPO just fitted, importance-weighted: biased)."""
+    """Where g_p is measured: next (the following batch, collected by the updated policy: unbiased) or same (the batch PPO just fitted, importance-weighted: biased)."""
     outer_learning_rate: float = 3e-3
     """Adam step size of the reward networks (the state-dependent part of z_phi, f_phi, gamma_phi)."""
     helper_weight_learning_rate: float = 0.1
