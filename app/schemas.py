@@ -578,6 +578,52 @@ class HelperWeightsPublic(BaseModel):
     """Whether the run's method learns helper weights at all (ppo, naive, dpba and pbrs do not)."""
 
 
+class HelperWeightMapPublic(BaseModel):
+    """One helper's learned weight z_φ(s, a) over a grid of two observation variables, at one checkpoint.
+
+    At each grid state s the action is the policy's own deterministic action π(s) (argmax for discrete
+    actions, the Gaussian mean clipped to the box for continuous ones): z_φ(s, π(s)) is the weight the helper
+    gets where the agent would act there. Every other variable is held at its median over the states one
+    deterministic episode of the checkpoint's policy visited (``held``); those states are ``visited``.
+    """
+
+    run_id: int
+    helper: str
+    helpers: list[str]
+    """The run's helpers (the page's helper selector)."""
+    x: str
+    """The variable along the grid's columns."""
+    y: str
+    """The variable along the grid's rows."""
+    variables: list[str]
+    """Every observation variable of the run's env (``GET /api/envs/{id}``'s ``variables``)."""
+    checkpoint: int
+    """Env steps of the checkpoint mapped."""
+    checkpoints: list[int]
+    """Env steps of every checkpoint of the run, ascending (the page's slider)."""
+    x_values: list[float]
+    """n ascending grid values of ``x`` (cell centres)."""
+    y_values: list[float]
+    """n ascending grid values of ``y``."""
+    z: list[list[float]]
+    """n rows of n: ``z[j][i]`` is z_φ at ``x = x_values[i]``, ``y = y_values[j]``."""
+    visited: list[tuple[float, float]]
+    """``(x, y)`` of each state the policy acted in during the episode, in order."""
+    held: dict[str, float]
+    """Every other variable, held at its median over the visited states."""
+    colour_bound: float
+    """The diverging colour scale runs from −colour_bound (flipped) through 0 to +colour_bound (trusted):
+    max |z| over the grid, at least 1 (the weight every helper starts at)."""
+    base_weight: float
+    """z̄, the helper's weight at the checkpoint (what the verdict reads)."""
+    state_dependent: bool
+    """False when the run learns one weight per helper (``state_dependent_weights`` off): z is z̄ everywhere."""
+    seed: int
+    """Seed of the episode's reset."""
+    episode_return: float
+    """The episode's primary return."""
+
+
 # --- presets ----------------------------------------------------------------------------------------------
 
 

@@ -36,6 +36,21 @@ from core.events import (
     helper_metric_key,
     is_metric_key,
 )
+from core.helper_weight_map import (
+    DEFAULT_GRID_SIZE as HELPER_WEIGHT_MAP_DEFAULT_SIZE,
+)
+from core.helper_weight_map import (
+    MAX_GRID_SIZE as HELPER_WEIGHT_MAP_MAX_SIZE,
+)
+from core.helper_weight_map import (
+    MIN_GRID_SIZE as HELPER_WEIGHT_MAP_MIN_SIZE,
+)
+from core.helper_weight_map import (
+    HelperWeightMap,
+    HelperWeightMapError,
+    default_variables,
+    helper_weight_map,
+)
 from core.methods import METHODS, MethodSpec, config_from_dict, get_method, make_train_config
 from core.provenance import (
     RUN_CONFIG_FILE,
@@ -97,6 +112,9 @@ __all__ = [
     "HELPER_NONFINITE_KEY",
     "HELPER_PRESETS",
     "HELPER_WARNING_FRACTION",
+    "HELPER_WEIGHT_MAP_DEFAULT_SIZE",
+    "HELPER_WEIGHT_MAP_MAX_SIZE",
+    "HELPER_WEIGHT_MAP_MIN_SIZE",
     "METHODS",
     "METRIC_KEYS",
     "PER_HELPER_METRIC_KEYS",
@@ -118,6 +136,8 @@ __all__ = [
     "HelperRewardWrapper",
     "HelperSpec",
     "HelperVerdict",
+    "HelperWeightMap",
+    "HelperWeightMapError",
     "Hyperparameter",
     "LearnedReward",
     "MethodSpec",
@@ -140,6 +160,7 @@ __all__ = [
     "compile_helper_reward",
     "config_from_dict",
     "config_to_dict",
+    "default_variables",
     "describe_device",
     "describe_env",
     "describe_hyperparameters",
@@ -149,6 +170,7 @@ __all__ = [
     "git_commit",
     "helper_metric_key",
     "helper_verdict",
+    "helper_weight_map",
     "is_metric_key",
     "list_env_ids",
     "load_policy",

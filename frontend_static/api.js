@@ -235,6 +235,20 @@ export function getHelperWeights(runId, options) {
   return request("GET", `/api/runs/${runId}/helper-weights`, options);
 }
 
+/**
+ * GET /api/runs/{id}/helper-weights/map?helper=&x=&y=&checkpoint=&size= -> {helper, helpers, x, y, variables,
+ * checkpoint, checkpoints, x_values, y_values, z: [row per y][column per x], visited: [[x, y]], held,
+ * colour_bound, base_weight, state_dependent, seed, episode_return}
+ */
+export function getHelperWeightMap(runId, { helper, x, y, checkpoint, size, ...options } = {}) {
+  return request("GET", `/api/runs/${runId}/helper-weights/map`, { ...options, params: { helper, x, y, checkpoint, size } });
+}
+
+/** GET /api/runs/{id}/checkpoints -> {"data": [{env_steps, size_bytes, episode_return, download_url}], count, latest, best} */
+export function getRunCheckpoints(runId, options) {
+  return request("GET", `/api/runs/${runId}/checkpoints`, options);
+}
+
 // --- rollouts (the 3D viewer) -------------------------------------------------------------------------
 
 /** POST /api/runs/{id}/rollouts {checkpoint: "latest" | "best" | step, seed} -> 201 RolloutPublic (pending) */

@@ -24,6 +24,7 @@ import { field, h, setChildren } from "../dom.js";
 import { events } from "../events.js";
 import { formatDateTime, formatDuration, formatSteps, formatValue, formatWeight } from "../format.js";
 import { progressBar, statusBadge, verdictBadge } from "./runs.js";
+import { ZMapPanel } from "./zMapPanel.js";
 
 const SMOOTHING_KEY = "rewardlab.smoothing";
 const ACTIVE = new Set(["queued", "running"]);
@@ -95,6 +96,7 @@ class RunPage {
     this.redraw();
     this.refreshVerdicts();
     this.describeViewer();
+    this.zMap.start();
   }
 
   /** Say before any rollout how the viewer draws this env; with no scene, the button is off and says why. */
@@ -199,6 +201,8 @@ class RunPage {
     });
 
     this.chartGrid = h("div", { class: "chart-grid" });
+    // The map of a helper's z over two state variables, for methods that learn helper weights.
+    this.zMap = new ZMapPanel(run);
     this.specs = runChartSpecs(run.helpers.map((x) => x.name));
     for (const spec of this.specs) {
       const body = h("div", { class: "chart-body" });
@@ -289,6 +293,7 @@ class RunPage {
         h("span", { class: "muted small" }, "de-biased EMA (TensorBoard's); raw curves faint underneath · drag to zoom, double-click to reset"),
       ),
       this.chartGrid,
+      this.zMap.element,
       h(
         "div",
         { class: "run-info-grid" },
@@ -442,6 +447,7 @@ class RunPage {
         }
         this.loadedUpTo = data.env_steps;
         this.scheduleVerdicts();
+        this.zMap?.refreshCheckpoints();
         Object.assign(this.run, {
           env_steps: data.env_steps,
           iteration: data.iteration,
@@ -462,6 +468,7 @@ class RunPage {
         this.renderStatus();
         if (!ACTIVE.has(data.status) || data.status === "running") this.refreshRunSoon();
         if (!ACTIVE.has(data.status)) this.refreshVerdicts();
+        if (!ACTIVE.has(data.status)) this.zMap?.refreshCheckpoints({ force: true });
         break;
       case "resumed":
         // The store dropped the points after the checkpoint the run resumes from: drop them here too.
@@ -674,6 +681,7 @@ class RunPage {
     clearTimeout(this.verdictTimer);
     this.scheduleRedraw.cancel();
     for (const { chart } of this.charts.values()) chart.destroy();
+    this.zMap?.destroy();
     if (this.deleteDialog?.open) this.deleteDialog.close();
   }
 }
