@@ -40,15 +40,19 @@ class LockstepEnvs:
     ) -> None:
         self.envs = [fn() for fn in env_fns]
         self.seed = seed
-        self.single_observation_space = self.envs[0].observation_space
-        self.single_action_space = self.envs[0].action_space
-        self.discrete = isinstance(self.single_action_space, gym.spaces.Discrete)
-        if self.discrete:
-            self._low = self._high = None
-        else:
-            assert isinstance(self.single_action_space, gym.spaces.Box)
-            self._low = self.single_action_space.low.astype(np.float64)
-            self._high = self.single_action_space.high.astype(np.float64)
+        self._set_spaces(self.envs[0].observation_space, self.envs[0].action_space)
+
+    def _set_spaces(self, observation_space: gym.Space[Any], action_space: gym.Space[Any]) -> None:
+        """One env's spaces, and the action bounds continuous actions are clipped to."""
+        self.single_observation_space = observation_space
+        self.single_action_space = action_space
+        self.discrete = isinstance(action_space, gym.spaces.Discrete)
+        self._low: np.ndarray | None = None
+        self._high: np.ndarray | None = None
+        if not self.discrete:
+            assert isinstance(action_space, gym.spaces.Box)
+            self._low = action_space.low.astype(np.float64)
+            self._high = action_space.high.astype(np.float64)
 
     @property
     def num_envs(self) -> int:
@@ -107,16 +111,8 @@ class SubprocessEnvs(LockstepEnvs):
         )
         self.envs = []
         self.seed = seed
-        self.single_observation_space = self.vector.single_observation_space
-        self.single_action_space = self.vector.single_action_space
-        self.discrete = isinstance(self.single_action_space, gym.spaces.Discrete)
         self._num_envs = self.vector.num_envs
-        if self.discrete:
-            self._low = self._high = None
-        else:
-            assert isinstance(self.single_action_space, gym.spaces.Box)
-            self._low = self.single_action_space.low.astype(np.float64)
-            self._high = self.single_action_space.high.astype(np.float64)
+        self._set_spaces(self.vector.single_observation_space, self.vector.single_action_space)
 
     @property
     def num_envs(self) -> int:
