@@ -693,6 +693,8 @@ class RolloutPublic(BaseModel):
     The viewer shows one rollout at a time: the one opened last."""
     recording_url: str
     """The ``.viser`` recording (ready rollouts only)."""
+    video_url: str
+    """The rollout as an mp4 (ready rollouts only; rendered on the first request, then kept)."""
     replay_url: str
     """viser's own client replaying the recording, without the live viewer."""
 

@@ -62,6 +62,11 @@ class RolloutScene:
         self.frames = frames
         self.body_handles: dict[str, viser.SceneNodeHandle] = {}
         self.image_handle: viser.ImageHandle | None = None
+        self.root_body: str | None = None
+        """MuJoCo: the body the camera can follow (a moving root when there is one, else the first body)."""
+        self.root_moves = False
+        """MuJoCo: whether that root moves freely (a free joint, or two slide joints: Hopper's rootx and rootz,
+        Ant's free joint); False where it is fixed or on a rail (Reacher, InvertedPendulum's cart)."""
         if frames.scene == "mujoco":
             self._build_mujoco()
         elif frames.scene == "cartpole":
@@ -107,10 +112,15 @@ class RolloutScene:
                 self.server.scene.add_mesh_trimesh(
                     "/world", merge_geoms(model, world_geoms), receive_shadow=True
                 )
+            names = [
+                mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body_{b}"
+                for b in range(model.nbody)
+            ]
+            moving = [b for b in range(1, model.nbody) if _moves_freely(model, b)]
+            if model.nbody > 1:
+                self.root_body, self.root_moves = names[moving[0] if moving else 1], bool(moving)
             for body_id in range(1, model.nbody):
-                name = (
-                    mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body_id) or f"body_{body_id}"
-                )
+                name = names[body_id]
                 geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body_id]
                 if not geoms:
                     continue
@@ -158,6 +168,14 @@ class RolloutScene:
         centre = np.array([x + half * np.sin(theta), 0.0, CART_SIZE[2] / 2 + half * np.cos(theta)])
         return centre, np.array([np.cos(theta / 2), 0.0, np.sin(theta / 2), 0.0])
 
+    def root_position(self, frame: int) -> np.ndarray | None:
+        """World position of :attr:`root_body` at ``frame`` (None for a scene without one)."""
+        if self.root_body is None:
+            return None
+        index = self.frames.body_names.index(self.root_body)
+        position: np.ndarray = self.frames.body_positions[frame, index]
+        return position
+
     def show_frame(self, frame: int) -> None:
         """Pose every body for ``frame`` in one atomic update."""
         frame = int(np.clip(frame, 0, self.frames.num_frames - 1))
@@ -168,6 +186,18 @@ class RolloutScene:
                 position, wxyz = self.body_pose(frame, name)
                 handle.position = position
                 handle.wxyz = wxyz
+
+
+def _moves_freely(model: mujoco.MjModel, body: int) -> bool:
+    """A child of the world with children of its own (a robot, not Reacher's target or Pusher's puck) and a
+    free joint or at least two slide joints: a root that walks, runs or swims."""
+    if model.body_parentid[body] != 0 or not np.any(model.body_parentid[1:] == body):
+        return False
+    start, count = model.body_jntadr[body], model.body_jntnum[body]
+    types = [int(model.jnt_type[j]) for j in range(start, start + count)]
+    return int(mujoco.mjtJoint.mjJNT_FREE) in types or (
+        types.count(int(mujoco.mjtJoint.mjJNT_SLIDE)) >= 2
+    )
 
 
 def stage(server: viser.ViserServer, frames: SceneFrames) -> None:

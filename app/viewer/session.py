@@ -10,7 +10,8 @@ of r_p, the shaped total and f_phi, and of each helper's r_h and z * r_h, with t
 thin spike on a hidden 0..1 scale (its zeros fall just below the plot) (uPlot draws no NaN gaps from numpy data, so a marker series is the one
 shape that needs nothing but numbers). A playback thread advances the frames in real time: frame
 ``anchor + elapsed * speed / frame_dt``, posed at most ``frame_hz`` times a second; the plots' marker follows
-at most ``plot_hz`` times a second while playing, at once when paused or scrubbed.
+at most ``plot_hz`` times a second while playing, at once when paused or scrubbed. For a MuJoCo scene a
+"Follow body" checkbox (on where the root body moves freely) moves every client's camera with that body.
 """
 
 from __future__ import annotations
@@ -80,6 +81,12 @@ class _Loaded:
     speed: Any
     loop: Any
     readout: Any
+    follow: Any = None
+    """The "Follow body" checkbox (MuJoCo scenes only)."""
+    camera_z: float = 0.0
+    """Height of the look-at point while following (the stage's): the camera tracks the root in x and y."""
+    camera_target: np.ndarray | None = None
+    """The look-at point the camera was last moved to while following."""
     plots: list[_Plot] = field(default_factory=list)
     frame: int = 0
     playing: bool = False
@@ -203,6 +210,21 @@ class ViewerSession:
             return self._loaded is not None and self._loaded.playing
 
     @property
+    def camera_target(self) -> np.ndarray | None:
+        """Where following last pointed the cameras (``server.initial_camera.look_at`` too); None if never."""
+        with self._lock:
+            target = self._require().camera_target
+            return None if target is None else target.copy()
+
+    def set_follow(self, follow: bool) -> None:
+        """Turn "Follow body" on or off (as the checkbox does); on, the cameras move to the root at once."""
+        with self._lock:
+            loaded = self._require()
+            if loaded.follow is None:
+                raise RuntimeError("only a MuJoCo scene has a body to follow")
+            loaded.follow.value = follow  # its callback follows
+
+    @property
     def scene(self) -> RolloutScene:
         """The scene on show (its ``body_handles`` are the nodes under ``/bodies/``)."""
         with self._lock:
@@ -246,6 +268,15 @@ class ViewerSession:
             )
             speed = gui.add_dropdown("Speed", options=SPEEDS, initial_value="1x")
             loop = gui.add_checkbox("Loop", initial_value=True)
+            follow = (
+                gui.add_checkbox(
+                    "Follow body",
+                    initial_value=scene.root_moves,
+                    hint=f"Move the camera with {scene.root_body} (keeping its offset) as it plays",
+                )
+                if scene.root_body is not None
+                else None
+            )
             readout = gui.add_markdown("")
         loaded = _Loaded(
             key=key,
@@ -256,6 +287,8 @@ class ViewerSession:
             speed=speed,
             loop=loop,
             readout=readout,
+            follow=follow,
+            camera_z=float(self.server.initial_camera.look_at[2]),
         )
         with gui.add_folder("Rewards per step"):
             loaded.plots = self._add_plots(data)
@@ -283,6 +316,14 @@ class ViewerSession:
         def _(_event: Any) -> None:
             with self._lock:
                 loaded.anchor_frame, loaded.anchor_time = loaded.frame, time.monotonic()
+
+        if follow is not None:
+
+            @follow.on_update
+            def _(_event: Any) -> None:
+                with self._lock:
+                    if self._loaded is loaded:
+                        self._follow(loaded, loaded.frame)
 
         return loaded
 
@@ -353,6 +394,7 @@ class ViewerSession:
             return
         loaded.frame = frame
         loaded.scene.show_frame(frame)
+        self._follow(loaded, frame)
         data = loaded.data
         step = min(frame, data.num_steps - 1)
         now = time.monotonic()
@@ -366,6 +408,39 @@ class ViewerSession:
                 marker[step] = 1.0
                 plot.handle.data = (plot.x, *plot.series, marker)
             loaded.readout.content = self._readout(data, frame, step)
+
+    def _follow(self, loaded: _Loaded, frame: int) -> None:
+        """With "Follow body" on, put every camera's look-at point on the root body, keeping its offset.
+
+        The look-at point goes to the root's x and y at ``frame`` (at the stage's height: following a hopping
+        torso's z shakes the picture); each client's camera position moves with it, so the view direction and
+        distance a user orbited to are kept. New clients start from ``initial_camera``, moved the same way.
+        """
+        if loaded.follow is None or not loaded.follow.value:
+            return
+        root = loaded.scene.root_position(frame)
+        if root is None:
+            return
+        target = np.array([root[0], root[1], loaded.camera_z], dtype=np.float64)
+        initial = self.server.initial_camera
+        previous = np.asarray(initial.look_at, dtype=np.float64)
+        if loaded.camera_target is not None and np.array_equal(target, loaded.camera_target):
+            return
+        delta = target - previous
+        initial.position = tuple(np.asarray(initial.position, dtype=np.float64) + delta)
+        initial.look_at = tuple(target)
+        loaded.camera_target = target
+        for client in self.server.get_clients().values():
+            camera = client.camera
+            try:
+                look_at, position = np.array(camera.look_at), np.array(camera.position)
+            except AssertionError:  # viser asserts until the client has reported its camera once
+                continue
+            with client.atomic():
+                # Position first: viser moves the look-at point with it (by the same offset), so the
+                # look-at that follows is already there and the view direction is kept exactly.
+                camera.position = target + (position - look_at)
+                camera.look_at = target
 
     @staticmethod
     def _readout(data: PolicyRollout, frame: int, step: int) -> str:

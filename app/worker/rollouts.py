@@ -5,6 +5,10 @@ request and kept warm, so only the first rollout pays for importing torch). :fun
 marks the rollout ``running``, calls ``core.rollout_policy`` on the checkpoint, saves the data and a ``.viser``
 recording under ``<run_dir>/rollouts/<id>/`` and marks it ``ready`` (or ``failed`` with the error). If the
 process dies, the runner marks the rollout failed with the reason.
+
+The same process renders a ready rollout's mp4 (:func:`app.viewer.video.video_job`) when it is first asked
+for: MuJoCo renders offscreen there with ``MUJOCO_GL=egl``, which must be in the process's environment before
+it imports mujoco, so the runner sets it (unless already set) before it spawns the process.
 """
 
 from __future__ import annotations
@@ -113,6 +117,9 @@ class RolloutRunner:
             if self._closed:
                 raise RuntimeError("the rollout runner is shut down")
             if self._executor is None:
+                from app.viewer.video import offscreen_gl
+
+                offscreen_gl()  # inherited by the spawned process, which imports mujoco at start
                 self._executor = ProcessPoolExecutor(
                     max_workers=1,
                     mp_context=multiprocessing.get_context("spawn"),
@@ -139,6 +146,20 @@ class RolloutRunner:
             raise
         future.add_done_callback(lambda done: self._done(rollout_id, done))
         return future
+
+    def render_video(self, *, data_dir: Path) -> Future[str]:
+        """Queue the rendering of the ready rollout in ``data_dir`` into its ``video.mp4`` (the future's path).
+
+        Runs after the rollouts queued before it; a video already there is not rendered again.
+        """
+        from app.viewer.video import video_job
+
+        try:
+            return self._pool().submit(video_job, str(data_dir))
+        except (RuntimeError, OSError):
+            with self._lock:  # as submit: a broken pool is replaced next time
+                self._executor = None
+            raise
 
     def _done(self, rollout_id: int, future: Future[str]) -> None:
         if future.cancelled():

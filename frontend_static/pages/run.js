@@ -635,6 +635,9 @@ class RunPage {
       h("a", { href: urls.recording, download: `run-${rollout.run_id}-rollout-${rollout.id}.viser` }, "Download recording (.viser)"),
       " · ",
       h("a", { href: urls.replay, target: "_blank", rel: "noopener" }, "Replay recording"),
+      " · ",
+      // The recording's URL (token included) with the video's path: rendered on the first request (seconds).
+      h("a", { href: urls.recording.replace("/recording.viser", "/video.mp4"), download: `run-${rollout.run_id}-rollout-${rollout.id}.mp4` }, "Download video (.mp4)"),
     );
     this.rolloutLinks.hidden = false;
   }

@@ -108,6 +108,32 @@ def test_the_recording_downloads_and_viser_client_is_served_for_replay(hopper_fl
     assert replay.status_code == 200 and "<title>Viser</title>" in replay.text
 
 
+def test_the_video_renders_once_offscreen_and_downloads_as_an_mp4(hopper_flow, tmp_path):
+    import imageio_ffmpeg
+
+    from app.viewer.video import MUJOCO_SIZE, frame_stride
+
+    client, run_id, _, rollout, _ = hopper_flow
+    assert rollout["video_url"] == f"/api/runs/{run_id}/rollouts/{rollout['id']}/video.mp4"
+    response = client.get(rollout["video_url"])
+    assert response.status_code == 200, response.text
+    assert response.headers["content-type"] == "video/mp4"
+    assert f"run-{run_id}-rollout-{rollout['id']}.mp4" in response.headers["content-disposition"]
+    assert response.content[4:8] == b"ftyp"
+    path = tmp_path / "video.mp4"
+    path.write_bytes(response.content)
+    frames = rollout["num_steps"] + 1
+    # Hopper steps 125 times a second: the video keeps every other frame (62.5 fps, real time).
+    stride = frame_stride(0.008)
+    assert stride == 2
+    assert imageio_ffmpeg.count_frames_and_secs(str(path))[0] == len(range(0, frames, stride))
+    reader = imageio_ffmpeg.read_frames(str(path))
+    assert tuple(next(reader)["size"]) == MUJOCO_SIZE
+    reader.close()
+    again = client.get(rollout["video_url"])  # kept next to the rollout's data: the same file
+    assert again.status_code == 200 and again.content == response.content
+
+
 def test_checkpoint_choices_and_errors(hopper_flow):
     client, run_id, _, _, _ = hopper_flow
     # A service run saves a checkpoint every tenth of its steps: here after each of its two iterations.
@@ -167,6 +193,10 @@ def test_unfinished_rollouts_are_failed_at_start_up(make_settings, make_client, 
     again = make_client(settings, fake_runner)
     rollout = again.get(f"/api/runs/{run['id']}/rollouts").json()["data"][0]
     assert rollout["status"] == "failed" and "service stopped" in rollout["error"]
+    video = again.get(rollout["video_url"])
+    assert video.status_code == 409 and "failed" in video.json()["detail"]
+    assert again.get(f"/api/runs/{run['id']}/rollouts/999/video.mp4").status_code == 404
+    assert again.get("/api/runs/999/rollouts/1/video.mp4").status_code == 404
 
 
 def test_the_runs_checkpoints_are_listed_and_download_as_loadable_files(hopper_flow):

@@ -96,10 +96,42 @@ def test_reward_panels_one_per_helper_plus_the_totals(session, hopper):
     np.testing.assert_allclose(loaded.plots[1].handle.data[1], hopper.helper_rewards[:, 0])
 
 
+def test_follow_body_moves_the_camera_with_the_torso_and_off_it_stays(session, hopper):
+    session.load(hopper, autoplay=False)
+    assert session.scene.root_body == "torso" and session.scene.root_moves
+    loaded = session._loaded
+    assert loaded is not None and loaded.follow.label == "Follow body"
+    assert loaded.follow.value  # on by default: Hopper's torso slides in x and z
+    initial = session.server.initial_camera
+    offset = np.asarray(initial.position) - np.asarray(initial.look_at)
+    height = loaded.camera_z
+    last = hopper.num_frames - 1
+    torso = hopper.body_names.index("torso")
+    for frame in (3, last):
+        session.show_frame(frame)
+        x, y, _ = hopper.body_positions[frame, torso]
+        np.testing.assert_allclose(session.camera_target, [x, y, height])
+        np.testing.assert_allclose(initial.look_at, [x, y, height])
+        # The camera moved with it: same offset from the look-at point (direction and distance kept).
+        np.testing.assert_allclose(np.asarray(initial.position) - initial.look_at, offset)
+    assert not np.allclose(
+        hopper.body_positions[3, torso, :2], hopper.body_positions[last, torso, :2]
+    )
+    followed = session.camera_target
+    session.set_follow(False)
+    session.show_frame(3)
+    np.testing.assert_allclose(session.camera_target, followed)
+    np.testing.assert_allclose(initial.look_at, followed)
+    session.set_follow(True)  # back on: the camera jumps to the torso at the current frame
+    x, y, _ = hopper.body_positions[3, torso]
+    np.testing.assert_allclose(session.camera_target, [x, y, height])
+
+
 def test_cartpole_is_drawn_from_its_state(session, tmp_path):
     cartpole = train_and_roll_out(tmp_path, "CartPole-v1", ())
     session.load(cartpole, autoplay=False)
     assert set(session.scene.body_handles) == {"cart", "pole"}
+    assert session._loaded.follow is None  # no MuJoCo body to follow
     frame = session.show_frame(cartpole.num_frames - 1)
     x, theta = cartpole.state[frame, 0], cartpole.state[frame, 2]
     np.testing.assert_allclose(session.scene.body_handles["cart"].position, [x, 0, 0], atol=1e-6)

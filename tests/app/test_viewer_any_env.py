@@ -43,6 +43,8 @@ def test_a_mujoco_env_is_drawn_from_its_own_model_with_mujocos_body_poses(
         if np.any(model.geom_bodyid == b)
     }
     assert set(session.scene.body_handles) == set(body_ids)
+    # Follow body: on for Ant (a free torso), off for InvertedPendulum (a cart on its rail).
+    assert session._loaded.follow.value == (env_id == "Ant-v5")
     data = mujoco.MjData(model)
     for frame in (0, rollout.num_frames // 2, rollout.num_frames - 1):
         session.show_frame(frame)

@@ -112,6 +112,13 @@ def test_the_run_page_button_opens_the_3d_view_in_a_new_tab(
         viewer.screenshot(path=str(ARTIFACTS / "viewer-hopper.png"), timeout=SCREENSHOT_TIMEOUT_MS)
         expect(viewer.get_by_text("Rewards per step")).to_be_visible()
         expect(page.get_by_role("link", name="Download recording (.viser)")).to_be_visible()
+        # The mp4, rendered offscreen by the rollout worker on this first request (EGL, in software).
+        with page.expect_download(timeout=120_000) as download_info:
+            page.get_by_role("link", name="Download video (.mp4)").click()
+        download = download_info.value
+        assert download.suggested_filename == f"run-{run['id']}-rollout-1.mp4"
+        video = download.path().read_bytes()
+        assert len(video) > 1000 and video[4:8] == b"ftyp"
         replay = page.get_by_role("link", name="Replay recording").get_attribute("href")
         assert replay is not None and "playbackPath=" in replay
         # viser's own client replays the recording without the live viewer: it fetches the recording and
@@ -127,4 +134,44 @@ def test_the_run_page_button_opens_the_3d_view_in_a_new_tab(
         viewer.close()
         replay_page.close()
         page.close()
+    assert not console.errors, console.errors
+
+
+def test_follow_body_moves_a_connected_browsers_camera_with_the_torso(make_page, console, tmp_path):
+    from app.viewer.session import ViewerSession
+    from tests.service_fixtures import train_and_roll_out, wait_until
+
+    hopper = train_and_roll_out(tmp_path, "Hopper-v5")
+    viewer = ViewerSession(port=0)
+    try:
+        viewer.load(hopper, autoplay=False)
+        page = make_page()
+        page.set_viewport_size(VIEWPORT)
+        page.goto(viewer.url)
+        page.locator("canvas").first.wait_for(state="visible", timeout=SCREENSHOT_TIMEOUT_MS)
+
+        def reported_camera():  # the browser's client has connected and sent its camera once
+            clients = list(viewer.server.get_clients().values())
+            try:
+                return clients and clients[0].camera.update_timestamp > 0 and clients[0]
+            except AssertionError:
+                return False
+
+        client = wait_until(reported_camera, timeout=60)
+        torso = hopper.body_names.index("torso")
+        last = hopper.num_frames - 1
+        offset = client.camera.position - client.camera.look_at
+        viewer.show_frame(last)
+        x, y, _ = hopper.body_positions[last, torso]
+        expected = [x, y, viewer._loaded.camera_z]
+        np.testing.assert_allclose(client.camera.look_at, expected, atol=1e-6)
+        np.testing.assert_allclose(
+            client.camera.position - client.camera.look_at, offset, atol=1e-6
+        )
+        viewer.set_follow(False)
+        viewer.show_frame(0)
+        np.testing.assert_allclose(client.camera.look_at, expected, atol=1e-6)
+        page.close()
+    finally:
+        viewer.close()
     assert not console.errors, console.errors

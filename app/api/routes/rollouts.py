@@ -3,7 +3,8 @@
 A rollout is computed by the rollout worker process (``app.worker.rollouts``), never here. Opening one
 (``GET .../view``) loads its saved data into the service's single viser server and redirects there: the viewer
 shows one rollout at a time, the one opened last. Each rollout is also a ``.viser`` recording that viser's own
-client, served at ``/viser-client/``, replays without the live viewer (``replay_url``).
+client, served at ``/viser-client/``, replays without the live viewer (``replay_url``). And each is an mp4
+(``video_url``), rendered offscreen by the rollout worker when first asked for and kept next to its data.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from app.db.models import Rollout, Run
 from app.schemas import RolloutCreate, RolloutPublic, RolloutsPublic, ValidationErrorBody
 from app.viewer.data import RECORDING_FILE, load_rollout
 from app.viewer.session import ViewerSession
+from app.viewer.video import VIDEO_FILE
 from app.worker.rollouts import RolloutRunner
 
 logger = logging.getLogger(__name__)
@@ -74,6 +76,7 @@ def rollout_public(rollout: Rollout) -> RolloutPublic:
         error=rollout.error,
         viewer_url=f"{base}/view",
         recording_url=recording,
+        video_url=f"{base}/video.mp4",
         replay_url=f"{VISER_CLIENT_PATH}?playbackPath={urllib.parse.quote(recording, safe='/')}",
     )
 
@@ -257,4 +260,60 @@ def download_rollout_recording(
         path,
         media_type="application/octet-stream",
         filename=f"run-{run_id}-rollout-{rollout_id}.viser",
+    )
+
+
+VIDEO_RENDER_TIMEOUT_S = 600.0
+"""Longest wait for a video's first rendering (a 1,000-step MuJoCo rollout takes about a minute here)."""
+
+
+@router.get(
+    "/{rollout_id}/video.mp4",
+    response_class=FileResponse,
+    responses={
+        **_NOT_FOUND,
+        status.HTTP_409_CONFLICT: {"description": "The rollout is not ready (or failed)."},
+        status.HTTP_500_INTERNAL_SERVER_ERROR: {"description": "The video could not be rendered."},
+        status.HTTP_503_SERVICE_UNAVAILABLE: {
+            "description": "The rollout worker is unavailable (the service is shutting down)."
+        },
+        200: {
+            "content": {"video/mp4": {}},
+            "description": "The rollout as an H.264 mp4, one frame per env step (real time; "
+            "frames dropped above about 60 a second).",
+        },
+    },
+)
+def download_rollout_video(
+    run_id: RunId, rollout_id: RolloutId, session: ReadSessionDep, rollout_runner: RolloutRunnerDep
+) -> FileResponse:
+    """The rollout as an mp4 video, rendered offscreen: the env's own frames, MuJoCo's renderer at each saved
+    pose, or CartPole's renderer at each state.
+
+    The first request renders it in the rollout worker (seconds: a MuJoCo frame takes tens of ms in
+    software) and keeps it next to the rollout's data; later ones download that file.
+    """
+    _, folder = _ready_folder(session, run_id, rollout_id)
+    path = folder / VIDEO_FILE
+    if not path.is_file():
+        # A sync route, in the thread pool: waiting on the worker never blocks the event loop.
+        try:
+            future = rollout_runner.render_video(data_dir=folder)
+        except (RuntimeError, OSError) as error:
+            raise HTTPException(
+                status_code=status.HTTP_503_SERVICE_UNAVAILABLE,
+                detail=f"The rollout worker is unavailable: {error}",
+            ) from error
+        try:
+            path = Path(future.result(timeout=VIDEO_RENDER_TIMEOUT_S))
+        except Exception as error:
+            # Broad on purpose: rendering runs third-party code in the worker (OpenGL, pygame, ffmpeg) whose
+            # failures share no class; the client gets a 500 saying why, and the log the traceback.
+            logger.exception("the video of rollout %d could not be rendered", rollout_id)
+            raise HTTPException(
+                status_code=status.HTTP_500_INTERNAL_SERVER_ERROR,
+                detail=f"The video could not be rendered: {type(error).__name__}: {error}",
+            ) from error
+    return FileResponse(
+        path, media_type="video/mp4", filename=f"run-{run_id}-rollout-{rollout_id}.mp4"
     )
