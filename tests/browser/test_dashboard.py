@@ -20,7 +20,9 @@ pytestmark = pytest.mark.browser
 PRESET = "CartPole with a harmful helper: CartPole-v1, implicit"
 TINY = {"num_steps": "256", "num_minibatches": "4", "num_epochs": "2"}
 """8 iterations of 256 steps for a 2048-step run: a few seconds on one core, after the worker imports torch."""
-TRAIN_TIMEOUT_MS = 180_000  # a bound on waiting for training under a loaded machine (xdist), not a speed check
+TRAIN_TIMEOUT_MS = (
+    180_000  # a bound on waiting for training under a loaded machine (xdist), not a speed check
+)
 
 
 HAS_CURVE_JS = """canvas => {

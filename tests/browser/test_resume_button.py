@@ -17,7 +17,9 @@ from tests.browser.conftest import LiveServer
 pytestmark = pytest.mark.browser
 
 TOTAL_STEPS = 64 * 200
-TRAIN_TIMEOUT_MS = 180_000  # a bound on waiting for training under a loaded machine (xdist), not a speed check
+TRAIN_TIMEOUT_MS = (
+    180_000  # a bound on waiting for training under a loaded machine (xdist), not a speed check
+)
 
 
 def test_a_run_whose_worker_died_resumes_from_the_run_page(

@@ -16,7 +16,9 @@ from tests.service_fixtures import TINY_CONFIG
 
 pytestmark = pytest.mark.browser
 
-TRAIN_TIMEOUT_MS = 180_000  # a bound on waiting for training under a loaded machine (xdist), not a speed check
+TRAIN_TIMEOUT_MS = (
+    180_000  # a bound on waiting for training under a loaded machine (xdist), not a speed check
+)
 HELPERS = [
     {"name": "harmful", "expression": "-0.1*(abs(theta)<0.05)"},
     {"name": "constant", "expression": "0.5"},
