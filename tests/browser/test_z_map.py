@@ -11,7 +11,7 @@ import pytest
 from playwright.sync_api import Page, expect
 
 from tests.browser.conftest import LiveServer
-from tests.service_fixtures import TINY_CONFIG
+from tests.service_fixtures import TINY_CONFIG, wait_until
 
 pytestmark = pytest.mark.browser
 
@@ -47,6 +47,13 @@ def test_the_run_page_draws_the_map_of_z_and_the_slider_changes_it(
             "seed": 1,
             "config": {**TINY_CONFIG, "state_dependent_weights": True},
         },
+    )
+    # Open the page once the run has finished: a page opened mid-run keeps the checkpoint it first drew
+    # (the panel does not jump to newer ones), and this test reads the map at the last checkpoint.
+    wait_until(
+        lambda: server.get_json(f"/api/runs/{run['id']}")["status"] in ("finished", "failed"),
+        timeout=TRAIN_TIMEOUT_MS / 1000,
+        interval=0.5,
     )
     page.goto(server.url + f"/#/runs/{run['id']}")
     expect(page.locator(".badge-host")).to_contain_text("finished", timeout=TRAIN_TIMEOUT_MS)
