@@ -146,6 +146,22 @@ def wait_until(condition: Callable[[], Any], *, timeout: float, interval: float 
         time.sleep(interval)
 
 
+def trained_run(client: Any, body: dict[str, Any], *, timeout: float) -> dict[str, Any]:
+    """POST ``body`` to /api/runs through ``client`` (a TestClient) and wait for it to end; it must finish."""
+    created = client.post("/api/runs", json=body)
+    assert created.status_code == 201, created.text
+    run_id = created.json()["id"]
+    run: dict[str, Any] = wait_until(
+        lambda: (
+            (r := client.get(f"/api/runs/{run_id}").json())["status"] in ("finished", "failed")
+            and r
+        ),
+        timeout=timeout,
+    )
+    assert run["status"] == "finished", run
+    return run
+
+
 class NoSceneEnv(gym.Env):
     """Trains (Box observations, two actions) but has no MuJoCo model and no renderer: no 3D view."""
 

@@ -13,7 +13,7 @@ import torch
 import core
 from app.config import Settings
 from app.main import create_app
-from tests.service_fixtures import TINY_CONFIG, fresh_store_url, run_body, submit, wait_until
+from tests.service_fixtures import TINY_CONFIG, fresh_store_url, run_body, submit, trained_run
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message=".*starlette.testclient.*")
@@ -47,17 +47,7 @@ def trained(tmp_path_factory, store, request):
         viewer=False,
     )
     with TestClient(create_app(settings)) as client:
-        created = client.post("/api/runs", json=IMPLICIT_RUN)
-        assert created.status_code == 201, created.text
-        run_id = created.json()["id"]
-        run = wait_until(
-            lambda: (
-                (r := client.get(f"/api/runs/{run_id}").json())["status"] in ("finished", "failed")
-                and r
-            ),
-            timeout=120,
-        )
-        assert run["status"] == "finished", run
+        run_id = trained_run(client, IMPLICIT_RUN, timeout=120)["id"]
         yield client, run_id, tmp / "runs" / str(run_id) / "checkpoints"
 
 
@@ -107,13 +97,7 @@ def test_the_map_is_the_reward_models_z_on_the_same_grid(trained):
 def test_with_the_default_config_the_map_is_flat_at_the_learned_weight(trained):
     # The service's default: one learned z per helper (no state-dependent part), so the map is z̄ everywhere.
     client, _, _ = trained
-    created = client.post("/api/runs", json={**IMPLICIT_RUN, "config": TINY_CONFIG})
-    assert created.status_code == 201, created.text
-    run_id = created.json()["id"]
-    wait_until(
-        lambda: client.get(f"/api/runs/{run_id}").json()["status"] in ("finished", "failed"),
-        timeout=120,
-    )
+    run_id = trained_run(client, {**IMPLICIT_RUN, "config": TINY_CONFIG}, timeout=120)["id"]
     response = client.get(f"/api/runs/{run_id}/helper-weights/map", params={"size": 8})
     assert response.status_code == 200, response.text
     body = response.json()

@@ -10,7 +10,7 @@ import pytest
 
 from app.config import Settings
 from app.main import create_app
-from tests.service_fixtures import TINY_CONFIG, fresh_store_url, wait_until
+from tests.service_fixtures import TINY_CONFIG, fresh_store_url, trained_run, wait_until
 
 pytestmark = pytest.mark.all_stores
 
@@ -42,17 +42,7 @@ def hopper_flow(tmp_path_factory, store, request):
         viewer_port=0,
     )
     with TestClient(create_app(settings)) as client:
-        created = client.post("/api/runs", json=HOPPER_RUN)
-        assert created.status_code == 201, created.text
-        run_id = created.json()["id"]
-        run = wait_until(
-            lambda: (
-                (r := client.get(f"/api/runs/{run_id}").json())["status"] in ("finished", "failed")
-                and r
-            ),
-            timeout=60,
-        )
-        assert run["status"] == "finished", run
+        run_id = trained_run(client, HOPPER_RUN, timeout=60)["id"]
         response = client.post(
             f"/api/runs/{run_id}/rollouts", json={"checkpoint": "latest", "seed": 0}
         )
