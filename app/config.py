@@ -91,6 +91,9 @@ class Settings(BaseSettings):
     viewer_port: int = Field(default=8081, ge=0, le=65535)
     """Port of the 3D viewer; viser takes the next free one when it is taken (0 picks any free one). The
     viewer always binds 127.0.0.1: it has no token check of its own."""
+    viewer_max: int = Field(default=4, ge=1, le=64)
+    """Most 3D viewers open at once, one per opened rollout (each on its own port, from ``viewer_port`` on);
+    opening one more reuses the viewer opened least recently."""
 
     @model_validator(mode="after")
     def _default_database_url(self) -> Settings:

@@ -26,7 +26,8 @@ from app.db.crud.queue import resume_interrupted_runs
 from app.db.crud.rollouts import fail_unfinished_rollouts
 from app.db.engine import make_engine
 from app.db.schema import upgrade_schema
-from app.viewer.session import ViewerSession, viser_client_dir
+from app.viewer.pool import ViewerPool
+from app.viewer.session import viser_client_dir
 from app.worker.ray_runner import RayRunner
 from app.worker.recovery import end_orphaned_runs
 from app.worker.rollouts import RolloutRunner
@@ -131,12 +132,12 @@ def create_app(settings: Settings | None = None, *, runner: Runner | None = None
         app.state.engine = engine
         app.state.runner = runner or make_runner(settings)
         app.state.rollout_runner = RolloutRunner(database_url=settings.database_url)
-        # The 3D viewer: always on loopback (viser has no token check); read the port it really got.
+        # The 3D viewers, one per opened rollout: always on loopback (viser has no token check).
         app.state.viewer = (
-            ViewerSession(host="127.0.0.1", port=settings.viewer_port) if settings.viewer else None
+            ViewerPool(host="127.0.0.1", port=settings.viewer_port, max_viewers=settings.viewer_max)
+            if settings.viewer
+            else None
         )
-        if app.state.viewer is not None:
-            logger.info("3D viewer at %s", app.state.viewer.url)
         # Everything imported so far (torch, gymnasium: some 200k objects) lives as long as the process. A
         # full garbage collection walks them all, about 100-200 ms here, and lands on whichever request is
         # running: freezing them out of the collector's view removes that latency spike.

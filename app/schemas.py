@@ -689,8 +689,8 @@ class RolloutPublic(BaseModel):
     """Its true primary return, once ready."""
     error: str | None
     viewer_url: str
-    """``/api/runs/{id}/rollouts/{rid}/view``: loads this rollout into the live viewer and redirects to it.
-    The viewer shows one rollout at a time: the one opened last."""
+    """``/api/runs/{id}/rollouts/{rid}/view``: loads this rollout into a live viewer of its own (one viser
+    server per opened rollout, so two play side by side) and redirects to it."""
     recording_url: str
     """The ``.viser`` recording (ready rollouts only)."""
     video_url: str

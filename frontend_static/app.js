@@ -1,7 +1,8 @@
 // The dashboard's entry point: a hash router (bookmarkable URLs such as /#/runs/12), the shared event
 // stream, the connection indicator and the token prompt for services started with a token.
 //
-// Routes: #/new (New run), #/runs (Runs), #/runs/<id> (Run), #/compare?runs=1,2,3 (Compare).
+// Routes: #/new (New run), #/runs (Runs), #/runs/<id> (Run), #/compare?runs=1,2,3 (Compare),
+// #/watch?runs=1,2 (3D viewers side by side).
 // A page module exports `mount(root, {params, query, navigate})` and may return a cleanup function.
 
 import { ApiError, getToken, setToken } from "./api.js";
@@ -15,6 +16,7 @@ const ROUTES = [
   { pattern: /^\/runs$/, name: "runs", load: () => import("./pages/runs.js") },
   { pattern: /^\/runs\/(\d+)$/, name: "runs", keys: ["id"], load: () => import("./pages/run.js") },
   { pattern: /^\/compare$/, name: "compare", load: () => import("./pages/compare.js") },
+  { pattern: /^\/watch$/, name: "compare", load: () => import("./pages/watch.js") },
 ];
 
 const view = document.getElementById("view");

@@ -1,9 +1,9 @@
-"""``ViewerSession``: the service's one viser server, playing the rollout that was opened last.
+"""``ViewerSession``: one viser server playing one rollout (``app.viewer.pool`` keeps one per opened rollout).
 
 The server binds ``127.0.0.1`` (never viser's default ``0.0.0.0``) on the configured port; viser moves to the
 next port when that one is taken, so :attr:`ViewerSession.port` always reads the real one back. It shows one
-rollout at a time: :meth:`ViewerSession.load` replaces the scene and the GUI, and every connected browser sees
-the new rollout (the viewer is shared, like a TV: whoever opens a rollout last decides what it shows).
+rollout at a time: :meth:`ViewerSession.load` replaces the scene and the GUI, and every browser connected to
+this server sees the new rollout.
 
 The GUI has the playback controls (play/pause, speed, a step slider to scrub, loop) and, per step, uPlot panels
 of r_p, the shaped total and f_phi, and of each helper's r_h and z * r_h, with the current step marked by a
@@ -118,6 +118,9 @@ class ViewerSession:
         self.frame_hz = frame_hz
         self.plot_hz = plot_hz
         self.server = viser.ViserServer(host=host, port=port, label="RewardLab", verbose=False)
+        # A small panel leaves the body in view when two viewers share a screen (the dashboard's Watch page);
+        # no share button: viser's sharing goes through its own relay on the internet.
+        self.server.gui.configure_theme(control_width="small", show_share_button=False)
         self._lock = threading.RLock()
         self._loaded: _Loaded | None = None
         self._closed = threading.Event()

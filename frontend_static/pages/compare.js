@@ -21,6 +21,7 @@ import {
   seedAgreement,
 } from "../stats.js";
 import { statusBadge, verdictBadge } from "./runs.js";
+import { MAX_WATCHED } from "./watch.js";
 
 const BASE_KEYS = ["env", "method", "helpers", "delay", "total_steps"];
 const METRICS = [
@@ -113,6 +114,15 @@ async function renderPicker(root, navigate) {
 }
 
 class ComparePage {
+  /** "Watch side by side" for 2 to MAX_WATCHED runs of one env that the 3D viewer draws; else nothing. */
+  watchLink() {
+    const runs = this.runs.filter((r) => r.status === "finished" || r.status === "running");
+    if (this.sweep || runs.length < 2 || runs.length > MAX_WATCHED) return null;
+    if (new Set(runs.map((r) => r.env)).size !== 1) return null;
+    return h("a", { class: "btn btn-secondary", href: `#/watch?runs=${runs.map((r) => r.id).join(",")}`, title: "Roll out each run's latest checkpoint and play them in 3D, side by side" }, "Watch side by side");
+  }
+
+
   constructor(root, ids, query, navigate, sweepId = null) {
     this.root = root;
     this.ids = ids;
@@ -281,7 +291,7 @@ class ComparePage {
         "header",
         { class: "page-header" },
         h("div", {}, h("h1", {}, title), h("p", { class: "subtitle" }, subtitle), this.sweep ? this.sweepHost : null),
-        h("div", { class: "header-actions" }, this.sweep ? this.cancelSweepButton : null, h("a", { class: "btn btn-secondary", href: this.sweep ? `#/runs?tag=sweep:${this.sweep.id}` : "#/runs" }, this.sweep ? "Runs of this sweep" : "Change selection")),
+        h("div", { class: "header-actions" }, this.sweep ? this.cancelSweepButton : null, this.watchLink(), h("a", { class: "btn btn-secondary", href: this.sweep ? `#/runs?tag=sweep:${this.sweep.id}` : "#/runs" }, this.sweep ? "Runs of this sweep" : "Change selection")),
       ),
       h(
         "section",

@@ -631,7 +631,7 @@ class RunPage {
       `Rollout ${rollout.id}: checkpoint at ${formatSteps(rollout.checkpoint_step)} steps, seed ${rollout.seed}, `,
       `${rollout.num_steps} steps, return ${formatValue(rollout.episode_return)} · `,
       h("a", { href: urls.viewer, target: "_blank", rel: "noopener" }, "3D view"),
-      " (the viewer shows the rollout opened last) · ",
+      " (a viewer of its own) · ",
       h("a", { href: urls.recording, download: `run-${rollout.run_id}-rollout-${rollout.id}.viser` }, "Download recording (.viser)"),
       " · ",
       h("a", { href: urls.replay, target: "_blank", rel: "noopener" }, "Replay recording"),

@@ -34,6 +34,7 @@ export class ZMapPanel {
     this.element = h("div", { class: "z-map-host" });
     this.destroyed = false;
     this.checkpoints = [];
+    this.polls = 0;
     this.requested = 0;
     this.lastPoll = 0;
     this.load = debounce(() => this.fetchMap(), 120);
@@ -59,15 +60,17 @@ export class ZMapPanel {
     if (!this.learns || this.destroyed) return;
     if (!force && Date.now() - this.lastPoll < CHECKPOINT_POLL_MS) return;
     this.lastPoll = Date.now();
+    const poll = ++this.polls;
     let listing;
     try {
       listing = await getRunCheckpoints(this.run.id);
     } catch {
       return;
     }
-    if (this.destroyed) return;
+    // A slower, older answer must not shrink the list a newer one gave (the run's last poll is forced).
+    if (this.destroyed || poll !== this.polls) return;
     const steps = listing.data.map((c) => c.env_steps);
-    if (steps.length === this.checkpoints.length) return;
+    if (steps.length <= this.checkpoints.length) return;
     const atLatest = !this.checkpoints.length || Number(this.slider.value) === this.checkpoints.length - 1;
     this.setCheckpoints(steps, atLatest ? steps.length - 1 : Number(this.slider.value));
     this.body.hidden = !steps.length;
@@ -180,8 +183,12 @@ export class ZMapPanel {
     this.status.hidden = true;
     this.map = map;
     if (!this.xSelect.options.length) this.fillVariables(map.variables, map.x, map.y);
-    if (map.checkpoints.length !== this.checkpoints.length) this.setCheckpoints(map.checkpoints, map.checkpoints.indexOf(map.checkpoint));
+    // The service saved checkpoints since the last poll: take them, and follow to the newest when the
+    // slider sat at the latest one (as TensorBoard follows new steps).
+    const follow = map.checkpoints.length > this.checkpoints.length && Number(this.slider.value) === this.checkpoints.length - 1;
+    if (map.checkpoints.length > this.checkpoints.length) this.setCheckpoints(map.checkpoints, follow ? map.checkpoints.length - 1 : map.checkpoints.indexOf(map.checkpoint));
     this.draw(map);
+    if (follow) this.fetchMap();
   }
 
   fillVariables(names, x, y) {

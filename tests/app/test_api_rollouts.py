@@ -78,11 +78,13 @@ def test_a_rollout_of_a_finished_hopper_run_becomes_ready(hopper_flow):
 
 def test_the_viewer_url_redirects_to_the_live_viser_client(hopper_flow):
     client, run_id, _, rollout, _ = hopper_flow
-    viewer = client.app.state.viewer
     response = client.get(rollout["viewer_url"], follow_redirects=False)
     assert response.status_code == 307
+    viewer = client.app.state.viewer.get((run_id, rollout["id"]))
+    assert viewer is not None and viewer.loaded_key == (run_id, rollout["id"])
     assert response.headers["location"] == f"http://127.0.0.1:{viewer.port}/"
-    assert viewer.loaded_key == (run_id, rollout["id"])
+    again = client.get(rollout["viewer_url"], follow_redirects=False)
+    assert again.headers["location"] == response.headers["location"]
     assert set(viewer.scene.body_handles) == {"torso", "thigh", "leg", "foot"}
     with urllib.request.urlopen(response.headers["location"], timeout=10) as page:
         html = page.read().decode()

@@ -160,3 +160,34 @@ def test_a_taken_port_moves_the_viewer_to_the_next_one_and_it_reports_it():
             assert viewer.url == f"http://127.0.0.1:{viewer.port}/"
         finally:
             viewer.close()
+
+
+def test_each_opened_rollout_plays_in_a_viewer_of_its_own_up_to_the_pool_size(hopper):
+    from dataclasses import replace
+
+    from app.viewer.pool import ViewerPool
+
+    pool = ViewerPool(port=0, max_viewers=2)
+    ours, ppo, third = hopper, replace(hopper, method="ppo"), replace(hopper, method="naive")
+    try:
+        first = pool.open((1, 1), ours)
+        second = pool.open((2, 1), ppo)
+        assert first is not second and first.port != second.port
+        assert first.loaded_key == (1, 1) and second.loaded_key == (2, 1)
+        first.show_frame(5)
+        second.show_frame(9)  # independent playback: one does not move the other
+        assert (first.frame, second.frame) == (5, 9)
+        assert pool.open((1, 1), ours) is first and first.frame == 5  # reopening keeps its place
+        # Full: the third rollout reuses the viewer opened least recently (now the PPO one).
+        reused = pool.open((3, 1), third)
+        assert reused is second and reused.loaded_key == (3, 1)
+        assert pool.get((2, 1)) is None and pool.get((1, 1)) is first
+        assert pool.viewers == [first, reused]
+        ports = [first.port, reused.port]
+    finally:
+        pool.close()
+    for port in ports:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+            probe.bind(("127.0.0.1", port))
+    with pytest.raises(RuntimeError, match="closed"):
+        pool.open((1, 1), ours)

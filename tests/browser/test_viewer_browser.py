@@ -26,7 +26,7 @@ pytestmark = pytest.mark.browser
 TINY = {"num_steps": 64, "num_minibatches": 2, "num_epochs": 2}
 HOPPER_RUN = {
     "env": "Hopper-v5",
-    "method": "naive",
+    "method": "implicit",
     "helpers": [{"name": "upright", "expression": "-abs(torso_angle)"}],
     "total_steps": 128,
     "seed": 1,
@@ -40,6 +40,8 @@ MIN_STD = 6.0
 """Standard deviation of the grey levels a drawn scene shows at least."""
 
 
+TRAIN_TIMEOUT_S = 180
+"""A bound on waiting for training under a loaded machine (xdist), not a speed check."""
 SCREENSHOT_TIMEOUT_MS = 120_000
 """Waits on viser's WebGL canvas (its client starting, a software-rendered frame): a slow machine takes far
 longer than the pages' default 15 s (CI saw both time out on a machine running Python about 5x slower)."""
@@ -89,17 +91,32 @@ def _post_json(url: str, body: dict) -> dict:
         return json.loads(response.read())
 
 
-def test_the_run_page_button_opens_the_3d_view_in_a_new_tab(
+def test_a_designer_maps_z_opens_the_3d_view_downloads_a_video_clones_and_watches_two_side_by_side(
     make_settings: Callable, make_live_server: Callable, make_page, console
 ):
+    """One journey through issue 18's pieces on the real service: ours (implicit) and PPO on Hopper train; the
+    run page maps z, opens the 3D view, downloads the mp4 and clones the run; the compare page plays both
+    rollouts side by side, each in a viewer of its own."""
     with make_live_server(make_settings(viewer_port=0)) as server:
-        run = _post_json(server.url + "/api/runs", HOPPER_RUN)
-        deadline = time.monotonic() + 60
-        while server.get_json(f"/api/runs/{run['id']}")["status"] != "finished":
-            assert time.monotonic() < deadline, server.get_json(f"/api/runs/{run['id']}")
-            time.sleep(0.2)
+        ours = _post_json(server.url + "/api/runs", HOPPER_RUN)
+        ppo = _post_json(server.url + "/api/runs", {**HOPPER_RUN, "method": "ppo", "helpers": []})
+        for run in (ours, ppo):
+            deadline = time.monotonic() + TRAIN_TIMEOUT_S
+            while server.get_json(f"/api/runs/{run['id']}")["status"] != "finished":
+                assert time.monotonic() < deadline, server.get_json(f"/api/runs/{run['id']}")
+                time.sleep(0.2)
         page = make_page()
-        page.goto(f"{server.url}/#/runs/{run['id']}")
+        page.goto(f"{server.url}/#/runs/{ours['id']}")
+
+        # The map of z at the run's last checkpoint.
+        last = server.get_json(f"/api/runs/{ours['id']}/checkpoints")["data"][-1]["env_steps"]
+        card = page.get_by_role("region", name="z over the state space")
+        expect(card.get_by_test_id("z-map-canvas")).to_have_attribute(
+            "data-checkpoint", str(last), timeout=60_000
+        )
+        expect(card.get_by_test_id("z-map-legend")).to_contain_text("z of upright")
+
+        # The 3D view, in a tab of its own.
         button = page.get_by_role("button", name="Open 3D view")
         expect(button).to_be_enabled()
         with page.expect_popup(timeout=30_000) as popup_info:
@@ -111,16 +128,56 @@ def test_the_run_page_button_opens_the_3d_view_in_a_new_tab(
         ARTIFACTS.mkdir(exist_ok=True)
         viewer.screenshot(path=str(ARTIFACTS / "viewer-hopper.png"), timeout=SCREENSHOT_TIMEOUT_MS)
         expect(viewer.get_by_text("Rewards per step")).to_be_visible()
+        viewer.close()
         expect(page.get_by_role("link", name="Download recording (.viser)")).to_be_visible()
-        # The mp4, rendered offscreen by the rollout worker on this first request (EGL, in software).
-        with page.expect_download(timeout=120_000) as download_info:
-            page.get_by_role("link", name="Download video (.mp4)").click()
+
+        # The mp4, rendered offscreen by the rollout worker on this first request (EGL, in software): the
+        # click waits for the response to begin, which is the rendering's time.
+        with page.expect_download(timeout=SCREENSHOT_TIMEOUT_MS) as download_info:
+            page.get_by_role("link", name="Download video (.mp4)").click(
+                timeout=SCREENSHOT_TIMEOUT_MS
+            )
         download = download_info.value
-        assert download.suggested_filename == f"run-{run['id']}-rollout-1.mp4"
+        assert download.suggested_filename == f"run-{ours['id']}-rollout-1.mp4"
         video = download.path().read_bytes()
         assert len(video) > 1000 and video[4:8] == b"ftyp"
         replay = page.get_by_role("link", name="Replay recording").get_attribute("href")
         assert replay is not None and "playbackPath=" in replay
+
+        # Clone: the form comes back filled with the run's env, method and helpers.
+        page.get_by_role("link", name="Clone run").click()
+        expect(page).to_have_url(re.compile(rf"#/new\?clone={ours['id']}$"))
+        expect(page.get_by_label("Environment", exact=True)).to_have_value("Hopper-v5")
+        expect(page.get_by_label("Method", exact=True)).to_have_value("implicit")
+        expect(page.locator(".expr-input")).to_have_value("-abs(torso_angle)")
+
+        # Ours and PPO side by side: each rollout plays in its own viewer, on its own port.
+        page.set_viewport_size({"width": 1600, "height": 900})
+        page.goto(f"{server.url}/#/compare?runs={ours['id']},{ppo['id']}")
+        page.get_by_role("link", name="Watch side by side").click()
+        expect(page).to_have_url(re.compile(rf"#/watch\?runs={ours['id']},{ppo['id']}$"))
+        frames = page.locator("iframe.watch-viewer")
+        expect(frames).to_have_count(2, timeout=SCREENSHOT_TIMEOUT_MS)
+        sources = [frames.nth(i).get_attribute("src") for i in range(2)]
+        assert sources[0] != sources[1], sources  # two viewers, two ports
+        for i in range(2):
+            page.frame_locator("iframe.watch-viewer").nth(i).locator("canvas").first.wait_for(
+                state="visible", timeout=SCREENSHOT_TIMEOUT_MS
+            )
+        # Software WebGL makes each screenshot slow: one of the page per try, cut into the two viewers.
+        boxes = [frames.nth(i).bounding_box(timeout=SCREENSHOT_TIMEOUT_MS) for i in range(2)]
+        shot_path = ARTIFACTS / "watch-side-by-side.png"
+        deadline = time.monotonic() + 60
+        while True:
+            page.wait_for_timeout(1000)
+            page.screenshot(path=str(shot_path), timeout=SCREENSHOT_TIMEOUT_MS)
+            shot = Image.open(shot_path).convert("RGB")
+            scale = shot.width / page.viewport_size["width"]
+            blank = [i for i, b in enumerate(boxes) if not is_drawn(_viewer_part(shot, b, scale))]
+            if not blank:
+                break
+            assert time.monotonic() < deadline, f"viewers {blank} still blank"
+
         # viser's own client replays the recording without the live viewer: it fetches the recording and
         # draws into its canvas (rendering checked above for the live viewer; a replay animates, so skip
         # the slow software-rendered screenshots here).
@@ -131,10 +188,17 @@ def test_the_run_page_button_opens_the_3d_view_in_a_new_tab(
         recording = response_info.value
         assert recording.ok and len(recording.body()) > 1000
         replay_page.locator("canvas").first.wait_for(state="visible", timeout=SCREENSHOT_TIMEOUT_MS)
-        viewer.close()
         replay_page.close()
         page.close()
     assert not console.errors, console.errors
+
+
+def _viewer_part(shot: Image.Image, box: dict | None, scale: float) -> Image.Image:
+    """The left 60% of a viewer's box on a page screenshot (viser's GUI panel overlays the right)."""
+    assert box is not None
+    left, top = int(box["x"] * scale), int(box["y"] * scale)
+    right, bottom = left + int(box["width"] * 0.6 * scale), top + int(box["height"] * scale)
+    return shot.crop((left, top, right, bottom))
 
 
 def test_follow_body_moves_a_connected_browsers_camera_with_the_torso(make_page, console, tmp_path):

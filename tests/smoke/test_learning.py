@@ -1,6 +1,11 @@
-"""PPO learns with a fixed seed and a small budget, to thresholds chance cannot reach."""
+"""PPO learns with a fixed seed and a small budget, to thresholds chance cannot reach.
+
+The two 100k-step CartPole checks take about 2-3 minutes each on a busy core: they are marked slow and run by
+``bash benchmarks/learning_checks.sh``; the short Hopper check stays in the default suite.
+"""
 
 import numpy as np
+import pytest
 
 from core import Metrics, TrainConfig, make_env, train
 
@@ -25,11 +30,13 @@ def _random_policy_return(env_id: str, episodes: int, seed: int) -> float:
     return float(np.mean(returns))
 
 
+@pytest.mark.slow
 def test_ppo_solves_cartpole_within_100k_steps():
     returns = _episode_returns(TrainConfig(env_id="CartPole-v1", total_steps=100_000, seed=1))
     assert np.mean(returns[-20:]) >= 450
 
 
+@pytest.mark.slow
 def test_ppo_balances_the_continuous_cartpole_within_100k_steps():
     returns = _episode_returns(
         TrainConfig(env_id="ContinuousCartPole-v0", total_steps=100_000, seed=1)

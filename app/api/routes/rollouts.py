@@ -1,8 +1,8 @@
 """Rollouts of a run's checkpoints for the 3D viewer: request, list, read, open in the viewer, download.
 
 A rollout is computed by the rollout worker process (``app.worker.rollouts``), never here. Opening one
-(``GET .../view``) loads its saved data into the service's single viser server and redirects there: the viewer
-shows one rollout at a time, the one opened last. Each rollout is also a ``.viser`` recording that viser's own
+(``GET .../view``) loads its saved data into a viser server of its own and redirects there, so two rollouts
+play side by side (``app.viewer.pool``). Each rollout is also a ``.viser`` recording that viser's own
 client, served at ``/viser-client/``, replays without the live viewer (``replay_url``). And each is an mp4
 (``video_url``), rendered offscreen by the rollout worker when first asked for and kept next to its data.
 """
@@ -31,7 +31,7 @@ from app.db.crud import rollouts as rollout_store
 from app.db.models import Rollout, Run
 from app.schemas import RolloutCreate, RolloutPublic, RolloutsPublic, ValidationErrorBody
 from app.viewer.data import RECORDING_FILE, load_rollout
-from app.viewer.session import ViewerSession
+from app.viewer.pool import ViewerPool
 from app.viewer.video import VIDEO_FILE
 from app.worker.rollouts import RolloutRunner
 
@@ -46,7 +46,7 @@ _NOT_FOUND: dict[int | str, dict[str, Any]] = {
 }
 
 
-async def get_viewer(request: Request) -> ViewerSession | None:
+async def get_viewer(request: Request) -> ViewerPool | None:
     return request.app.state.viewer
 
 
@@ -54,7 +54,7 @@ async def get_rollout_runner(request: Request) -> RolloutRunner:
     return request.app.state.rollout_runner
 
 
-ViewerDep = Annotated[ViewerSession | None, Depends(get_viewer)]
+ViewerDep = Annotated[ViewerPool | None, Depends(get_viewer)]
 RolloutRunnerDep = Annotated[RolloutRunner, Depends(get_rollout_runner)]
 
 
@@ -217,9 +217,10 @@ def _ready_folder(session: Session, run_id: int, rollout_id: int) -> tuple[Rollo
 def open_rollout_view(
     run_id: RunId, rollout_id: RolloutId, session: ReadSessionDep, viewer: ViewerDep
 ) -> RedirectResponse:
-    """Load the rollout into the live viewer and redirect (307) to it, ``http://127.0.0.1:<port>/``.
+    """Load the rollout into a live viewer of its own and redirect (307) to it, ``http://127.0.0.1:<port>/``.
 
-    The viewer shows one rollout at a time: the one opened last, for every browser looking at it.
+    Each opened rollout has its own port, so two can play side by side; opening it again returns the same
+    viewer. At most ``viewer_max`` are open: one more reuses the viewer opened least recently.
     """
     if viewer is None:
         raise HTTPException(
@@ -229,12 +230,12 @@ def open_rollout_view(
     _, folder = _ready_folder(session, run_id, rollout_id)
     # A sync route: FastAPI runs it in the thread pool, so loading never blocks the event loop.
     data = load_rollout(folder)
-    viewer.load(
+    opened = viewer.open(
+        (run_id, rollout_id),
         data,
         title=f"Run {run_id} · rollout {rollout_id} · {data.env_id} · {data.method}",
-        key=(run_id, rollout_id),
     )
-    return RedirectResponse(viewer.url, status_code=status.HTTP_307_TEMPORARY_REDIRECT)
+    return RedirectResponse(opened.url, status_code=status.HTTP_307_TEMPORARY_REDIRECT)
 
 
 @router.get(
