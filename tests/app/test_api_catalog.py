@@ -1,11 +1,10 @@
-"""GET /api/health, /api/envs, /api/methods, /api/presets, the docs and the static frontend."""
+"""GET /api/health, /api/envs, /api/methods, /api/presets, the docs and the static frontend.
 
-import pytest
+SQLite only: the catalog reads no store.
+"""
 
 import core
 from tests.service_fixtures import registered_env
-
-pytestmark = pytest.mark.all_stores
 
 
 def test_health_is_ok(client):

@@ -1,8 +1,9 @@
-"""POST /api/helper-rewards/validate and /evaluate: positions of errors, values, and refused samples."""
+"""POST /api/helper-rewards/validate and /evaluate: positions of errors, values, and refused samples.
+
+SQLite only: expressions are checked without the store.
+"""
 
 import pytest
-
-pytestmark = pytest.mark.all_stores
 
 
 def test_a_valid_expression_is_accepted(client):

@@ -1,4 +1,8 @@
-"""The rollout API: a finished short Hopper run, a rollout of its checkpoint, the viewer and the recording."""
+"""The rollout API: a finished short Hopper run, a rollout of its checkpoint, the viewer and the recording.
+
+The trained Hopper flow runs on SQLite (one training: its files, not the store, are what these tests read); the
+tests of the rollout store itself (409s, failing unfinished rollouts at start-up) run on both stores.
+"""
 
 from __future__ import annotations
 
@@ -11,8 +15,6 @@ import pytest
 from app.config import Settings
 from app.main import create_app
 from tests.service_fixtures import TINY_CONFIG, fresh_store_url, trained_run, wait_until
-
-pytestmark = pytest.mark.all_stores
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message=".*starlette.testclient.*")
@@ -29,12 +31,13 @@ HOPPER_RUN = {
 
 
 @pytest.fixture(scope="module")
-def hopper_flow(tmp_path_factory, store, request):
-    """One service with real workers, a finished 128-step Hopper run and a ready rollout of it (shared)."""
+def hopper_flow(tmp_path_factory, request):
+    """One service with real workers, a finished 128-step Hopper run and a ready rollout of it (shared, on
+    SQLite: built once, whichever store the module's other tests are on)."""
     tmp = tmp_path_factory.mktemp("rollouts")
     settings = Settings(
         host="127.0.0.1",
-        database_url=fresh_store_url(request, store, tmp),
+        database_url=fresh_store_url(request, "sqlite", tmp),
         artifact_root=tmp / "runs",
         token=None,
         worker_niceness=0,
@@ -145,6 +148,7 @@ def test_checkpoint_choices_and_errors(hopper_flow):
     assert bad.status_code == 422
 
 
+@pytest.mark.all_stores
 def test_a_run_without_checkpoint_is_a_409_and_a_pending_rollout_cannot_be_viewed(client, settings):
     run = client.post("/api/runs", json={**HOPPER_RUN, "total_steps": 64}).json()
     response = client.post(f"/api/runs/{run['id']}/rollouts", json={"checkpoint": "latest"})
@@ -161,6 +165,7 @@ def test_rollout_routes_need_the_token(make_settings, make_client, fake_runner):
     assert authorised.status_code == 404
 
 
+@pytest.mark.all_stores
 def test_unfinished_rollouts_are_failed_at_start_up(make_settings, make_client, fake_runner):
     from sqlalchemy.orm import Session
 

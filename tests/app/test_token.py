@@ -1,12 +1,13 @@
-"""The token gate, and refusing to listen beyond loopback without one."""
+"""The token gate, and refusing to listen beyond loopback without one.
+
+SQLite only: the token gate sits in front of the store.
+"""
 
 import pytest
 
 from app.cli import main
 from app.config import Settings, is_loopback_host
 from app.main import create_app
-
-pytestmark = pytest.mark.all_stores
 
 TOKEN = "s3cret-token"
 
