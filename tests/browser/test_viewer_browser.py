@@ -125,7 +125,9 @@ def test_a_designer_maps_z_opens_the_3d_view_downloads_a_video_clones_and_watche
         viewer.set_viewport_size(VIEWPORT)
         viewer.wait_for_url(re.compile(r"^http://127\.0\.0\.1:\d+/$"), timeout=30_000)
         ARTIFACTS.mkdir(exist_ok=True)
-        wait_for_scene(viewer).save(ARTIFACTS / "viewer-hopper.png")  # the canvas, left of the GUI panel
+        wait_for_scene(viewer).save(
+            ARTIFACTS / "viewer-hopper.png"
+        )  # the canvas, left of the GUI panel
         expect(viewer.get_by_text("Rewards per step")).to_be_visible()
         viewer.close()
         expect(page.get_by_role("link", name="Download recording (.viser)")).to_be_visible()
