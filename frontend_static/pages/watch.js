@@ -1,7 +1,7 @@
 // Watch (#/watch?runs=3,4): the latest checkpoint of each run rolled out (seed 0) and played side by side,
 // each in its own live 3D viewer (the service opens one viser server per rollout, so they play apart).
 
-import { createRollout, getRollout, getRun, rolloutUrls } from "../api.js";
+import { createRollout, getRollout, getRun, getRunCheckpoints, listRollouts, rolloutUrls } from "../api.js";
 import { h, setChildren } from "../dom.js";
 import { formatSteps, formatValue } from "../format.js";
 
@@ -36,8 +36,12 @@ export async function mount(root, { query }) {
 
   async function show(pane) {
     try {
-      const run = await getRun(pane.id);
-      let rollout = await createRollout(pane.id, { checkpoint: "latest", seed: 0 });
+      const [run, rollouts, checkpoints] = await Promise.all([getRun(pane.id), listRollouts(pane.id), getRunCheckpoints(pane.id)]);
+      // A ready rollout of the latest checkpoint (seed 0) is reused: each visit need not roll out again.
+      const latest = checkpoints.data.at(-1)?.env_steps;
+      let rollout =
+        rollouts.data.find((r) => r.status === "ready" && r.seed === 0 && r.checkpoint_step === latest) ??
+        (await createRollout(pane.id, { checkpoint: "latest", seed: 0 }));
       while (rollout.status === "pending" || rollout.status === "running") {
         await new Promise((resolve) => setTimeout(resolve, ROLLOUT_POLL_MS));
         if (destroyed) return;

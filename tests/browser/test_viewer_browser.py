@@ -161,6 +161,8 @@ def test_a_designer_maps_z_opens_the_3d_view_downloads_a_video_clones_and_watche
         expect(frames).to_have_count(2, timeout=SCREENSHOT_TIMEOUT_MS)
         sources = [frames.nth(i).get_attribute("src") for i in range(2)]
         assert sources[0] != sources[1], sources  # two viewers, two ports
+        # Ours reuses the rollout the run page made (its latest checkpoint, seed 0); PPO gets a new one.
+        assert sources[0].endswith(f"/api/runs/{ours['id']}/rollouts/1/view"), sources
         for i in range(2):
             page.frame_locator("iframe.watch-viewer").nth(i).locator("canvas").first.wait_for(
                 state="visible", timeout=SCREENSHOT_TIMEOUT_MS
