@@ -101,7 +101,12 @@ def test_the_form_sends_the_device_and_strict_helpers(page: Page, live_server, c
     page.get_by_label("Expression", exact=True).fill("-0.1 * (abs(theta) < 0.05)")
     page.get_by_label("Steps", exact=True).fill("256")
     page.get_by_label("Device", exact=True).fill("cpu")
-    page.get_by_label("Strict helpers", exact=True).check()
+    # The helper's check and the env's variables land asynchronously and move the form down; a click
+    # before they have (a loaded CI machine) can land beside the checkbox. Wait for the form to settle.
+    expect(page.get_by_role("status").filter(has_text="Valid")).to_have_count(1, timeout=30_000)
+    strict = page.get_by_label("Strict helpers", exact=True)
+    strict.check()
+    expect(strict).to_be_checked()
     page.get_by_role("button", name="Start run").click()
     expect(page).to_have_url(re.compile(r"#/runs/\d+$"))
     run_id = int(page.url.rsplit("/", 1)[1])
