@@ -272,6 +272,7 @@ export function rolloutUrls(rollout) {
   return {
     viewer: browserUrl(rollout.viewer_url),
     recording,
+    video: browserUrl(rollout.video_url),
     replay: withQuery("/viser-client/", { playbackPath: recording }),
   };
 }

@@ -122,7 +122,6 @@ class ComparePage {
     return h("a", { class: "btn btn-secondary", href: `#/watch?runs=${runs.map((r) => r.id).join(",")}`, title: "Roll out each run's latest checkpoint and play them in 3D, side by side" }, "Watch side by side");
   }
 
-
   constructor(root, ids, query, navigate, sweepId = null) {
     this.root = root;
     this.ids = ids;

@@ -636,8 +636,8 @@ class RunPage {
       " · ",
       h("a", { href: urls.replay, target: "_blank", rel: "noopener" }, "Replay recording"),
       " · ",
-      // The recording's URL (token included) with the video's path: rendered on the first request (seconds).
-      h("a", { href: urls.recording.replace("/recording.viser", "/video.mp4"), download: `run-${rollout.run_id}-rollout-${rollout.id}.mp4` }, "Download video (.mp4)"),
+      // Rendered on the first request (seconds).
+      h("a", { href: urls.video, download: `run-${rollout.run_id}-rollout-${rollout.id}.mp4` }, "Download video (.mp4)"),
     );
     this.rolloutLinks.hidden = false;
   }

@@ -20,6 +20,7 @@ from PIL import Image
 from playwright.sync_api import Page, expect
 
 from tests.browser.conftest import ARTIFACTS
+from tests.service_fixtures import wait_until
 
 pytestmark = pytest.mark.browser
 
@@ -101,10 +102,14 @@ def test_a_designer_maps_z_opens_the_3d_view_downloads_a_video_clones_and_watche
         ours = _post_json(server.url + "/api/runs", HOPPER_RUN)
         ppo = _post_json(server.url + "/api/runs", {**HOPPER_RUN, "method": "ppo", "helpers": []})
         for run in (ours, ppo):
-            deadline = time.monotonic() + TRAIN_TIMEOUT_S
-            while server.get_json(f"/api/runs/{run['id']}")["status"] != "finished":
-                assert time.monotonic() < deadline, server.get_json(f"/api/runs/{run['id']}")
-                time.sleep(0.2)
+            ended = wait_until(
+                lambda run=run: (
+                    server.get_json(f"/api/runs/{run['id']}")["status"] in ("finished", "failed")
+                ),
+                timeout=TRAIN_TIMEOUT_S,
+                interval=0.2,
+            )
+            assert ended and server.get_json(f"/api/runs/{run['id']}")["status"] == "finished"
         page = make_page()
         page.goto(f"{server.url}/#/runs/{ours['id']}")
 
@@ -206,7 +211,7 @@ def _viewer_part(shot: Image.Image, box: dict | None, scale: float) -> Image.Ima
 
 def test_follow_body_moves_a_connected_browsers_camera_with_the_torso(make_page, console, tmp_path):
     from app.viewer.session import ViewerSession
-    from tests.service_fixtures import train_and_roll_out, wait_until
+    from tests.service_fixtures import train_and_roll_out
 
     hopper = train_and_roll_out(tmp_path, "Hopper-v5")
     viewer = ViewerSession(port=0)

@@ -48,8 +48,8 @@ def test_the_run_page_draws_the_map_of_z_and_the_slider_changes_it(
             "config": {**TINY_CONFIG, "state_dependent_weights": True},
         },
     )
-    # Open the page once the run has finished: a page opened mid-run keeps the checkpoint it first drew
-    # (the panel does not jump to newer ones), and this test reads the map at the last checkpoint.
+    # Open the page once the run has finished, so the map it first draws is the last checkpoint's (following
+    # new checkpoints mid-run is the journey's part: tests/browser/test_viewer_browser.py).
     wait_until(
         lambda: server.get_json(f"/api/runs/{run['id']}")["status"] in ("finished", "failed"),
         timeout=TRAIN_TIMEOUT_MS / 1000,
