@@ -14,42 +14,20 @@ import types
 import typing
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from sqlalchemy.exc import SQLAlchemyError
-from tqdm import tqdm
-
+import core
 from app.cli_export import add_evaluate_parser, add_export_parser
 from app.cli_sweep import add_sweep_parser
-from app.config import Settings
-from app.db.schema import SchemaError
-from app.run_summary import broken_helpers, helper_nonfinite_fractions
-from app.worker.foreground import ForegroundRun
-from app.worker.recording import describe_exception
-from core import (
-    EXPERIMENTS,
-    HELPER_NONFINITE_KEY,
-    METHODS,
-    CheckpointSaved,
-    HelperSpec,
-    Metrics,
-    PPOConfig,
-    RunFinished,
-    RunProgress,
-    TensorBoardWriter,
-    TrainConfig,
-    config_from_dict,
-    describe_hyperparameters,
-    helper_metric_key,
-    helper_verdict,
-    list_env_ids,
-    make_train_config,
-    read_run_config,
-    resolve_device,
-    run_reproduction,
-    train,
-    write_report,
-)
+from core import EXPERIMENTS, METHODS, HelperSpec, PPOConfig, describe_hyperparameters, list_env_ids
+
+if TYPE_CHECKING:
+    from app.config import Settings
+    from app.worker.foreground import ForegroundRun
+    from core import Metrics, RunProgress, TrainConfig
+
+# Building the parser imports no torch, Gymnasium, SQLAlchemy or pydantic (core's names are imported on first
+# use), so --help and argument errors answer at once; each command imports what it needs when it runs.
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -147,11 +125,12 @@ def _add_train_parser(commands: Any) -> None:
     seen: set[str] = set()
     for group_id, cls, title in groups:
         group = train_parser.add_argument_group(title)
+        hints = typing.get_type_hints(cls)
         for param in describe_hyperparameters(cls, group=group_id):
             if param.name in seen:
                 continue
             seen.add(param.name)
-            _add_hyperparameter(group, cls, param.name, param.default, param.doc)
+            _add_hyperparameter(group, hints[param.name], param.name, param.default, param.doc)
     train_parser.add_argument(
         "--db",
         default=None,
@@ -174,9 +153,8 @@ def _add_train_parser(commands: Any) -> None:
     train_parser.set_defaults(handler=_run_train)
 
 
-def _add_hyperparameter(group: Any, cls: type, name: str, default: Any, doc: str) -> None:
+def _add_hyperparameter(group: Any, hint: Any, name: str, default: Any, doc: str) -> None:
     flag = "--" + name.replace("_", "-")
-    hint = typing.get_type_hints(cls)[name]
     kwargs: dict[str, Any] = {
         "dest": f"hp_{name}",
         "default": argparse.SUPPRESS,
@@ -244,14 +222,16 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
                 f"--config {args.config} sets the whole run; drop {', '.join(given)} "
                 "(or edit the file)"
             )
-        data, _provenance = read_run_config(args.config)
+        data, _provenance = core.read_run_config(args.config)
         config = dataclasses.replace(
-            config_from_dict(data), run_dir=args.out, checkpoint_every_steps=args.checkpoint_every
+            core.config_from_dict(data),
+            run_dir=args.out,
+            checkpoint_every_steps=args.checkpoint_every,
         )
         if args.strict_helpers:
             config = dataclasses.replace(config, strict_helpers=True)
         return config if args.device is None else dataclasses.replace(config, device=args.device)
-    return make_train_config(
+    return core.make_train_config(
         env_id="CartPole-v1" if args.env is None else args.env,
         method="ppo" if args.method is None else args.method,
         total_steps=100_000 if args.steps is None else args.steps,
@@ -267,9 +247,13 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 
 
 def _run_train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from tqdm import tqdm
+
+    from app.worker.recording import describe_exception
+
     try:
         config = config_from_args(args)
-        resolve_device(
+        core.resolve_device(
             config.device
         )  # a GPU asked for but absent is the user's error, before anything runs
     except ValueError as error:
@@ -283,10 +267,10 @@ def _run_train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
     with tqdm(
         total=config.total_steps, unit="step", unit_scale=True, dynamic_ncols=True, file=sys.stderr
     ) as bar:
-        events = train(config)
+        events = core.train(config)
         try:
             for event in events:
-                if isinstance(event, Metrics):
+                if isinstance(event, core.Metrics):
                     latest_return = event.values.get("rollout/episode_return", latest_return)
                     bar.update(min(event.env_steps, config.total_steps) - bar.n)
                     bar.set_postfix(
@@ -297,9 +281,9 @@ def _run_train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
                     )
                     env_steps = event.env_steps
                     weights.observe(event)
-                elif isinstance(event, CheckpointSaved):
+                elif isinstance(event, core.CheckpointSaved):
                     bar.write(f"checkpoint saved: {event.path}")
-                elif isinstance(event, RunFinished):
+                elif isinstance(event, core.RunFinished):
                     summary = dict(event.summary)
                     env_steps = event.env_steps
                 for sink in sinks:
@@ -366,7 +350,7 @@ class _HelperWeightLog:
 
     def observe(self, event: Metrics) -> None:
         for name in self.nonfinite:
-            key = helper_metric_key(HELPER_NONFINITE_KEY, name)
+            key = core.helper_metric_key(core.HELPER_NONFINITE_KEY, name)
             self.nonfinite[name] += int(event.values.get(key, 0))
         for name, (steps, means, stds) in self.series.items():
             mean = event.values.get(f"shaping/helper_weight_mean/{name}")
@@ -379,7 +363,7 @@ class _HelperWeightLog:
         """``helper upright: flip (z -0.82, 95% interval [-0.95, -0.70], 97% confident)`` per helper."""
         lines = []
         for name, (steps, means, stds) in self.series.items():
-            verdict = helper_verdict(steps, means, stds, batch_size=batch_size)
+            verdict = core.helper_verdict(steps, means, stds, batch_size=batch_size)
             if verdict is not None:
                 low, high = verdict.interval
                 lines.append(
@@ -390,6 +374,8 @@ class _HelperWeightLog:
 
     def warning_lines(self, *, env_steps: int) -> list[str]:
         """``warning: helper risky was NaN or infinite on 49% of the steps ...`` per broken helper."""
+        from app.run_summary import broken_helpers, helper_nonfinite_fractions
+
         fractions = helper_nonfinite_fractions(self.nonfinite, env_steps)
         return [
             f"warning: helper {name} was NaN or infinite on {fractions[name]:.0%} of the steps; "
@@ -400,6 +386,8 @@ class _HelperWeightLog:
 
 def _settings(**overrides: Any) -> Settings:
     """Settings from the environment, with the flags that were given on top (a flag beats its variable)."""
+    from app.config import Settings
+
     given = {name: value for name, value in overrides.items() if value is not None}
     if "db" in given:
         given["database_url"] = ""  # an explicit --db beats REWARDLAB_DATABASE_URL
@@ -418,7 +406,7 @@ class _CsvMetrics:
         self._csv.writerow(["env_steps", "key", "value"])
 
     def write(self, event: Any) -> None:
-        if isinstance(event, Metrics):
+        if isinstance(event, core.Metrics):
             self._csv.writerows(
                 (event.env_steps, k, repr(float(v))) for k, v in event.values.items()
             )
@@ -438,7 +426,7 @@ def _metric_sinks(args: argparse.Namespace, *, keep_somewhere: bool) -> list[Any
     would keep them."""
     sinks: list[Any] = []
     if args.tensorboard:
-        sinks.append(TensorBoardWriter(args.tensorboard))
+        sinks.append(core.TensorBoardWriter(args.tensorboard))
         print(f"TensorBoard: tensorboard --logdir {args.tensorboard}", file=sys.stderr)
     elif keep_somewhere:
         stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -457,6 +445,11 @@ def _open_store(
     tags: list[str] | None = None,
     notes: str = "",
 ) -> ForegroundRun | None:
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from app.db.schema import SchemaError
+    from app.worker.foreground import ForegroundRun
+
     settings = _settings(db=args.db)
     try:
         return ForegroundRun.open(
@@ -649,6 +642,10 @@ def _add_reproduce_parser(commands: Any) -> None:
 
 
 def _run_reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from tqdm import tqdm
+
+    from app.worker.recording import describe_exception
+
     experiment = EXPERIMENTS[args.experiment]
     if (args.seeds is not None and args.seeds < 1) or (args.steps is not None and args.steps < 1):
         parser.error("--seeds and --steps must be >= 1")
@@ -664,7 +661,7 @@ def _run_reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) ->
     if outside:
         parser.error(f"--seed {outside} outside 1..{seeds}")
     total_runs = len(tasks) * len(experiment.methods) * len(args.seed or range(seeds))
-    progress = run_reproduction(
+    progress = core.run_reproduction(
         experiment,
         out_dir=args.out,
         seeds=seeds,
@@ -697,7 +694,7 @@ def _run_reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) ->
             recorder.stop("interrupted", "the reproduction ended before this run finished")
     # Every task with finished runs, not only this command's: a grid runs one task per command, and each
     # command's report must not drop the tables of the tasks before it.
-    files = write_report(
+    files = core.write_report(
         experiment, out_dir=args.out, seeds=seeds, steps=steps, statistic=args.statistic
     )
     print(f"curves: {files.curves_csv}")
@@ -730,7 +727,7 @@ class _ReproductionRecorder:
             )
         if self.store is not None:
             self.store.record(progress.event)
-            if isinstance(progress.event, RunFinished):
+            if isinstance(progress.event, core.RunFinished):
                 self.store.close()
                 self.store = None
 

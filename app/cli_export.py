@@ -6,17 +6,15 @@ import argparse
 import contextlib
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from sqlalchemy.orm import Session
+import core
 
-from app.checkpoints import available_checkpoints, choose_checkpoint, returns_at_checkpoints
-from app.config import Settings
-from app.db.crud.metrics import read_metric_series
-from app.db.crud.runs import read_run
-from app.db.engine import make_engine, read_only
-from app.db.models import Run
-from core import TensorBoardWriter, evaluate_policy, export_bundle
+if TYPE_CHECKING:  # imported when a command runs, so that building the parser stays light
+    from sqlalchemy.orm import Session
+
+    from app.config import Settings
+    from app.db.models import Run
 
 _CHECKPOINT_HELP = (
     "'latest' (default), 'best' (the highest return logged when it was saved) or its env steps"
@@ -70,6 +68,8 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _checkpoint(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tuple[str, int, str]:
     """``(description, env_steps, path)`` of the checkpoint ``--checkpoint`` names; exits with the reason."""
+    from app.checkpoints import available_checkpoints, choose_checkpoint, returns_at_checkpoints
+
     wanted = args.checkpoint
     if wanted not in ("latest", "best") and not wanted.isdigit():
         parser.error(f"--checkpoint must be latest, best or env steps, not {wanted!r}")
@@ -98,13 +98,15 @@ def _run_export(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
         _export_tensorboard(args, parser)
     if args.out is not None:
         described, steps, path = _checkpoint(args, parser)
-        out = export_bundle(path, args.out)
+        out = core.export_bundle(path, args.out)
         print(f"{described}, checkpoint at {steps:,} env steps -> {out}")
         print(f'load it: core.load_shaped_reward("{out}")')
     return 0
 
 
 def _export_tensorboard(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    from app.db.crud.metrics import read_metric_series
+
     with _stored_run(args, parser) as (session, run, _):
         series = read_metric_series(session=session, run_id=run.id)
         description = (
@@ -112,7 +114,7 @@ def _export_tensorboard(args: argparse.Namespace, parser: argparse.ArgumentParse
             f"status {run.status}; helpers: "
             + (", ".join(f"{h['name']} = {h['expression']}" for h in run.helpers) or "none")
         )
-    with TensorBoardWriter(args.tensorboard) as writer:
+    with core.TensorBoardWriter(args.tensorboard) as writer:
         writer.write_text("run", description)
         for key, (steps, values) in series.items():
             writer.write_series(key, steps, values)
@@ -126,6 +128,12 @@ def _stored_run(
     args: argparse.Namespace, parser: argparse.ArgumentParser
 ) -> Iterator[tuple[Session, Run, Settings]]:
     """A read-only session on ``--db``'s store and the run ``RUN_ID`` names (exits when there is none)."""
+    from sqlalchemy.orm import Session
+
+    from app.config import Settings
+    from app.db.crud.runs import read_run
+    from app.db.engine import make_engine, read_only
+
     settings = Settings(**({"db": args.db, "database_url": ""} if args.db is not None else {}))
     engine = make_engine(settings.database_url, pool_size=1)
     try:
@@ -142,7 +150,7 @@ def _run_evaluate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> 
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")
     described, steps, path = _checkpoint(args, parser)
-    result = evaluate_policy(
+    result = core.evaluate_policy(
         path, episodes=args.episodes, seed=args.seed, deterministic=not args.stochastic
     )
     print(

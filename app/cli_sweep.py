@@ -20,15 +20,10 @@ import argparse
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import httpx
-import yaml
-from pydantic import ValidationError
-
-from app.client import ApiError, Client, default_url, format_detail
-from app.schemas import SweepPublic
-from app.sweeps import label_text
+if TYPE_CHECKING:  # imported when the command runs, so that building the parser stays light
+    from app.client import Client
 
 
 def add_sweep_parser(commands: Any) -> None:
@@ -66,6 +61,8 @@ def add_sweep_parser(commands: Any) -> None:
 
 def load_sweep_file(path: Path) -> dict[str, Any]:
     """The sweep in ``path``: YAML (JSON is YAML too), a mapping at the top."""
+    import yaml
+
     try:
         data = yaml.safe_load(path.read_text())
     except OSError as error:
@@ -78,6 +75,10 @@ def load_sweep_file(path: Path) -> dict[str, Any]:
 
 
 def run_sweep_command(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    import httpx
+
+    from app.client import ApiError, Client, default_url, format_detail
+
     try:
         body = load_sweep_file(args.file)
     except ValueError as error:
@@ -110,9 +111,12 @@ def run_sweep_command(args: argparse.Namespace, parser: argparse.ArgumentParser)
 
 
 def _dry_run(body: dict[str, Any]) -> int:
+    from pydantic import ValidationError
+
+    from app.client import format_detail
     from app.run_config import RunValidationError
     from app.schemas import SweepCreate
-    from app.sweeps import plan_sweep
+    from app.sweeps import label_text, plan_sweep
 
     try:
         plan = plan_sweep(SweepCreate.model_validate(body))
@@ -132,6 +136,8 @@ def _dry_run(body: dict[str, Any]) -> int:
 
 
 def _follow(client: Client, sweep_id: int, poll_interval: float) -> int:
+    from app.schemas import SweepPublic
+
     def show(sweep: SweepPublic) -> None:
         counts = ", ".join(f"{n} {s}" for s, n in sorted(sweep.status_counts.items()))
         print(f"sweep {sweep.id}: {counts}", flush=True)
@@ -144,6 +150,8 @@ def _follow(client: Client, sweep_id: int, poll_interval: float) -> int:
 
 def summarise(runs: list[dict[str, Any]], axes: list[str]) -> str:
     """Final return per group of runs that differ only in seed: mean ± standard error over seeds."""
+    from app.sweeps import label_text
+
     keys = [axis for axis in axes if axis != "seed"]
     groups: dict[str, list[dict[str, Any]]] = {}
     for run in runs:

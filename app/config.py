@@ -74,6 +74,10 @@ class Settings(BaseSettings):
     """After a cancel request, how long a worker may take to stop by itself before it is terminated."""
     scheduler_tick_s: float = Field(default=0.2, gt=0)
     """Longest the scheduler sleeps between looks at its workers and the queue."""
+    warm_workers: bool = True
+    """Keep a worker process started ahead for each free slot of the local backend (torch, gymnasium and the
+    project imported), so a run starts training at once instead of after a new interpreter's imports. Each
+    process still trains one run and exits; a fresh one takes its place."""
     worker_niceness: int = Field(default=10, ge=0, le=19)
     """``os.nice`` increment of the training processes, so the API stays responsive while they use every core."""
     sse_poll_interval_s: float = Field(default=0.25, gt=0)

@@ -258,6 +258,13 @@ def field_docs(cls: type) -> dict[str, str]:
 
 def describe_hyperparameters(cls: type, *, group: str) -> list[Hyperparameter]:
     """The fields of a config dataclass with defaults, type names and docstrings."""
+    return list(_described_hyperparameters(cls, group))
+
+
+@functools.cache
+def _described_hyperparameters(cls: type, group: str) -> tuple[Hyperparameter, ...]:
+    # Cached: the registry, the CLI's parser and the API's catalog each ask, and resolving the postponed
+    # annotations (get_type_hints compiles each one) is most of the CLI's start-up otherwise.
     docs = field_docs(cls)
     instance = cls()
     hints = typing.get_type_hints(cls)
@@ -275,7 +282,7 @@ def describe_hyperparameters(cls: type, *, group: str) -> list[Hyperparameter]:
                 choices=typing.get_args(hint) if literal else None,
             )
         )
-    return params
+    return tuple(params)
 
 
 def _type_name(hint: Any) -> str:

@@ -1,16 +1,18 @@
-"""The registry of training methods: an id, a description, a hyperparameter dataclass and a reward transform."""
+"""The registry of training methods: an id, a description, a hyperparameter dataclass and a reward transform.
+
+Reading the registry imports no torch (the CLI's ``--help`` and the API's catalog read it): each method's
+transform class is named by its module and imported when a run builds it.
+"""
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping
+import importlib
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from core.baselines.bipars import BiparsConfig, BiparsShaping
-from core.baselines.dpba import DPBAConfig, DPBAShaping
-from core.baselines.lirpg import LirpgConfig, LirpgShaping
-from core.baselines.pbrs import DynamicPBRS
+from core.baselines.configs import BiparsConfig, DPBAConfig, LirpgConfig
 from core.config import (
     HelperSpec,
     Hyperparameter,
@@ -20,8 +22,10 @@ from core.config import (
     TrainConfig,
     describe_hyperparameters,
 )
-from core.rl.transform import NaiveShaping, RewardTransform, TransformContext
-from core.shaping.learner import ImplicitShaping, ImplicitShapingConfig
+from core.shaping.config import ImplicitShapingConfig
+
+if TYPE_CHECKING:
+    from core.rl.transform import RewardTransform, TransformContext
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -32,7 +36,8 @@ class MethodSpec:
     description: str
     config_cls: type[MethodConfig] | None
     """The method's own frozen hyperparameter dataclass; None when PPO's are all it has."""
-    make_transform: Callable[[TransformContext, Any], RewardTransform]
+    transform: str
+    """``module:Class`` of its reward transform, built as ``Class(context)`` or ``Class(context, config)``."""
     uses_helpers: bool
     """Whether helper rewards r_h enter the training reward."""
     learns_helper_weights: bool = False
@@ -49,6 +54,15 @@ class MethodSpec:
 
     def default_config(self) -> MethodConfig | None:
         return self.config_cls() if self.config_cls is not None else None
+
+    def make_transform(self, context: TransformContext, config: Any) -> RewardTransform:
+        """The method's reward transform for one run (its module imported now, with torch)."""
+        module_name, _, class_name = self.transform.partition(":")
+        transform_cls = getattr(importlib.import_module(module_name), class_name)
+        transform: RewardTransform = (
+            transform_cls(context) if self.config_cls is None else transform_cls(context, config)
+        )
+        return transform
 
 
 METHODS: dict[str, MethodSpec] = {}
@@ -71,7 +85,7 @@ register_method(
         id="ppo",
         description="PPO on the primary reward alone; helpers are evaluated and logged but not trained on.",
         config_cls=None,
-        make_transform=lambda context, _config: RewardTransform(context),
+        transform="core.rl.transform:RewardTransform",
         uses_helpers=False,
     )
 )
@@ -80,7 +94,7 @@ register_method(
         id="naive",
         description="Naive shaping: PPO on r_p + sum of the helpers, every weight fixed at 1.",
         config_cls=None,
-        make_transform=lambda context, _config: NaiveShaping(context),
+        transform="core.rl.transform:NaiveShaping",
         uses_helpers=True,
         fixed_helper_weight=1.0,
     )
@@ -91,7 +105,7 @@ register_method(
         description="The paper's method: PPO on r_p + z_phi * r_h + f_phi with phi learned by implicit "
         "meta-gradients of the primary return (Eq. 4-7).",
         config_cls=ImplicitShapingConfig,
-        make_transform=lambda context, config: ImplicitShaping(context, config),
+        transform="core.shaping.learner:ImplicitShaping",
         uses_helpers=True,
         learns_helper_weights=True,
     )
@@ -105,7 +119,7 @@ register_method(
         description="DPBA (Harutyunyan et al. 2015): PPO on r_p + gamma Phi(s', a') - Phi(s, a), the potential "
         "Phi learned by on-policy TD on the negated sum of the helpers.",
         config_cls=DPBAConfig,
-        make_transform=lambda context, config: DPBAShaping(context, config),
+        transform="core.baselines.dpba:DPBAShaping",
         uses_helpers=True,
     )
 )
@@ -115,7 +129,7 @@ register_method(
         description="Dynamic PBRS (Devlin & Kudenko 2012): PPO on r_p + gamma Phi(s', t+1) - Phi(s, t) with the "
         "time-varying potential Phi(s_t, t) = the helper paid on arriving in s_t.",
         config_cls=None,
-        make_transform=lambda context, _config: DynamicPBRS(context),
+        transform="core.baselines.pbrs:DynamicPBRS",
         uses_helpers=True,
     )
 )
@@ -125,7 +139,7 @@ register_method(
         description="BiPaRS-MGL (Hu et al. 2020): our reward model z_phi(s, a) * r_h, learned by the one-step "
         "meta-gradient (the implicit learner with the identity solver).",
         config_cls=BiparsConfig,
-        make_transform=lambda context, config: BiparsShaping(context, config),
+        transform="core.baselines.bipars:BiparsShaping",
         uses_helpers=True,
         learns_helper_weights=True,
     )
@@ -136,7 +150,7 @@ register_method(
         description="LIRPG (Zheng et al. 2018): intrinsic reward tanh(MLP(s, a)) learned through one "
         "differentiable look-ahead policy step; PPO on r_p + lambda f (mixed) or lambda f (intrinsic_only).",
         config_cls=LirpgConfig,
-        make_transform=lambda context, config: LirpgShaping(context, config),
+        transform="core.baselines.lirpg:LirpgShaping",
         uses_helpers=False,
     )
 )

@@ -56,3 +56,54 @@ def test_app_uses_only_cores_public_api():
 def test_core_public_api_names_exist():
     for name in core.__all__:
         assert hasattr(core, name), name
+
+
+def _modules_after(code: str) -> set[str]:
+    """The top-level packages a fresh interpreter has imported after running ``code``."""
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-c", f"{code}\nimport sys; print(' '.join(sys.modules))"],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=ROOT,
+    ).stdout
+    return {name.split(".")[0] for name in out.split()}
+
+
+HEAVY = {"torch", "gymnasium", "mujoco", "numpy", "sqlalchemy", "pydantic", "fastapi"}
+
+
+def test_the_cli_parser_and_cores_registries_import_nothing_heavy():
+    # What makes `rewardlab --help` and an argument error answer at once (issue 17).
+    loaded = _modules_after(
+        "import core\n"
+        "core.METHODS, core.EXPERIMENTS, core.PPOConfig, core.list_env_ids(), core.HELPER_PRESETS\n"
+        "from app.cli import build_parser\n"
+        "build_parser().format_help()"
+    )
+    assert not loaded & HEAVY, sorted(loaded & HEAVY)
+    # Reaching the envs registers RewardLab's own ids with Gymnasium, as `import core` once did.
+    loaded = _modules_after(
+        "import core, gymnasium\n"
+        "core.make_env\n"
+        "assert 'ContinuousCartPole-v0' in gymnasium.registry"
+    )
+    assert "gymnasium" in loaded
+
+
+def test_every_public_name_of_core_is_listed_once_for_lazy_import():
+    from core import _PUBLIC
+
+    assert sorted(_PUBLIC) == sorted(core.__all__)
+
+
+def test_each_methods_transform_is_a_reward_transform():
+    from core.rl.transform import RewardTransform
+
+    for spec in core.METHODS.values():
+        module, _, name = spec.transform.partition(":")
+        transform_cls = getattr(__import__(module, fromlist=[name]), name)
+        assert issubclass(transform_cls, RewardTransform), spec.id

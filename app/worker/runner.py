@@ -1,8 +1,10 @@
 """The local backend: each run in its own ``spawn``-ed process on this machine, ``max_workers`` at once.
 
 The scheduler (:class:`~app.worker.scheduling.SchedulingRunner`) is shared with the Ray backend; this module
-says how a local job is launched (a process running :func:`~app.worker.job.run_job`), noticed when it ends
-(its process sentinel, so even a SIGKILL is seen at once), and stopped (SIGTERM, then SIGKILL).
+says how a local job is launched (a process running :func:`~app.worker.standby.standby_main`, which imports
+torch and then trains the one run it is sent), noticed when it ends (its process sentinel, so even a SIGKILL is
+seen at once), and stopped (SIGTERM, then SIGKILL). With ``warm_workers`` a process per free slot is started
+ahead, so a run posted to an idle service skips the interpreter's start and torch's import.
 """
 
 from __future__ import annotations
@@ -21,7 +23,6 @@ from sqlalchemy.orm import Session
 
 from app.config import Settings
 from app.db.crud.queue import set_worker_pid
-from app.worker.job import run_job
 from app.worker.scheduling import (
     Job,
     Runner,
@@ -29,6 +30,7 @@ from app.worker.scheduling import (
     WorkerStatus,
     describe_exit,
 )
+from app.worker.standby import standby_main
 
 __all__ = [
     "KILL_AFTER_TERMINATE_S",
@@ -42,6 +44,15 @@ logger = logging.getLogger(__name__)
 
 KILL_AFTER_TERMINATE_S = 2.0
 """A worker that ignores SIGTERM this long gets SIGKILL."""
+
+
+@dataclass(kw_only=True)
+class _Standby:
+    """A started worker process that has no run yet; it trains the first job sent on ``jobs``."""
+
+    process: BaseProcess
+    jobs: multiprocessing.connection.Connection
+    started_at: float
 
 
 @dataclass(kw_only=True)
@@ -73,6 +84,7 @@ class LocalProcessRunner(SchedulingRunner[_Worker]):
         cancel_grace_s: float = 5.0,
         tick_s: float = 0.2,
         niceness: int = 10,
+        warm_workers: bool = True,
     ) -> None:
         super().__init__(
             database_url=database_url,
@@ -84,6 +96,10 @@ class LocalProcessRunner(SchedulingRunner[_Worker]):
             niceness=niceness,
         )
         self.max_workers = max_workers
+        self.warm_workers = warm_workers
+        self._standbys: list[
+            _Standby
+        ] = []  # only the scheduler thread touches it (and shutdown, after it)
         self._context = multiprocessing.get_context("spawn")
         # A pipe rather than a threading.Event: the scheduler waits on it and on the workers' sentinels at once.
         self._wake_reader, self._wake_writer = self._context.Pipe(duplex=False)
@@ -101,6 +117,7 @@ class LocalProcessRunner(SchedulingRunner[_Worker]):
             cancel_grace_s=settings.cancel_grace_s,
             tick_s=settings.scheduler_tick_s,
             niceness=settings.worker_niceness,
+            warm_workers=settings.warm_workers,
         )
 
     @property
@@ -108,34 +125,116 @@ class LocalProcessRunner(SchedulingRunner[_Worker]):
         """Run id -> pid of each live worker (for tests and diagnostics)."""
         return {job.run_id: job.pid for job in self._own_jobs()}
 
+    @property
+    def standby_pids(self) -> list[int]:
+        """Pids of the processes started ahead that have no run yet (for tests and diagnostics)."""
+        return [s.process.pid for s in list(self._standbys) if s.process.pid is not None]
+
     # --- the backend --------------------------------------------------------------------------------------
 
     def _free_slots(self) -> int:
         return self.max_workers - len(self._own_jobs())
 
     def _launch(self, run_id: int) -> _Worker | None:
+        job = {
+            "run_id": run_id,
+            "database_url": self.database_url,
+            "runs_dir": str(self.runs_dir),
+            "heartbeat_interval_s": self.heartbeat_interval_s,
+        }
+        # A process started ahead, else a new one (it gets the job at once and trains after its imports).
+        while True:
+            standby = self._take_standby()
+            fresh = standby is None
+            try:
+                if standby is None:
+                    standby = self._start_standby(name=f"rewardlab-run-{run_id}", ahead=False)
+                standby.jobs.send(job)
+            except OSError as error:
+                if standby is not None:
+                    self._discard(standby)
+                if not fresh:  # one started ahead died since it was checked: try the next one
+                    continue
+                # No process to be had (EAGAIN, ENOMEM): the run fails, saying so.
+                self._fail_to_launch(run_id, f"could not start a worker process: {error}")
+                return None
+            standby.jobs.close()
+            break
+        process = standby.process
+        assert process.pid is not None  # started
+        with Session(self._engine) as session, session.begin():
+            set_worker_pid(session=session, run_id=run_id, pid=process.pid)
+        logger.info(
+            "run %d: worker process %d, started %.1f s before",
+            run_id,
+            process.pid,
+            time.monotonic() - standby.started_at,
+        )
+        return _Worker(run_id=run_id, process=process, pid=process.pid)
+
+    # --- processes started ahead ------------------------------------------------------------------------------
+
+    def _start_standby(self, *, name: str = "rewardlab-worker", ahead: bool = True) -> _Standby:
+        """Start a worker process; it imports torch and the project, then waits for its one run.
+
+        Raises:
+            OSError: the system gave no process.
+        """
+        reader, writer = self._context.Pipe(duplex=False)
         process = self._context.Process(
-            target=run_job,
-            kwargs={
-                "run_id": run_id,
-                "database_url": self.database_url,
-                "runs_dir": str(self.runs_dir),
-                "heartbeat_interval_s": self.heartbeat_interval_s,
-                "niceness": self.niceness,
-            },
-            name=f"rewardlab-run-{run_id}",
+            target=standby_main,
+            kwargs={"jobs": reader, "niceness": self.niceness, "ahead": ahead},
+            name=name,
             daemon=True,
         )
         try:
             process.start()
-        except OSError as error:  # no process to be had (EAGAIN, ENOMEM): the run fails, saying so
-            self._fail_to_launch(run_id, f"could not start a worker process: {error}")
-            return None
-        assert process.pid is not None  # started
-        with Session(self._engine) as session, session.begin():
-            set_worker_pid(session=session, run_id=run_id, pid=process.pid)
-        logger.info("run %d: worker process %d started", run_id, process.pid)
-        return _Worker(run_id=run_id, process=process, pid=process.pid)
+        except OSError:
+            reader.close()
+            writer.close()
+            raise
+        reader.close()  # the child holds its own copy
+        return _Standby(process=process, jobs=writer, started_at=time.monotonic())
+
+    def _take_standby(self) -> _Standby | None:
+        """The oldest live process started ahead (taken out of the pool), or None."""
+        while self._standbys:
+            standby = self._standbys.pop(0)
+            if standby.process.exitcode is None:
+                return standby
+            self._discard(standby)
+        return None
+
+    def _discard(self, standby: _Standby) -> None:
+        standby.jobs.close()
+        if standby.process.exitcode is None:
+            standby.process.kill()
+        standby.process.join(timeout=5)
+        with contextlib.suppress(ValueError):  # still running after a SIGKILL and 5 s: leave it be
+            standby.process.close()
+
+    def _replenish(self) -> None:
+        """Keep one process started ahead per free slot; replace any that died."""
+        for standby in [s for s in self._standbys if s.process.exitcode is not None]:
+            logger.warning(
+                "worker process %s started ahead exited with code %s; starting another",
+                standby.process.pid,
+                standby.process.exitcode,
+            )
+            self._standbys.remove(standby)
+            self._discard(standby)
+        if not self.warm_workers or self._stopping.is_set():
+            return
+        while len(self._standbys) < self._free_slots():
+            try:
+                self._standbys.append(self._start_standby())
+            except OSError as error:
+                logger.warning("could not start a worker process ahead: %s", error)
+                return
+
+    def _tick(self) -> None:
+        super()._tick()
+        self._replenish()
 
     def _collect_ended(self) -> list[tuple[_Worker, str]]:
         ended = []
@@ -185,5 +284,12 @@ class LocalProcessRunner(SchedulingRunner[_Worker]):
             self._wake_writer.send_bytes(b"!")
 
     def _after_shutdown(self) -> None:
+        for standby in self._standbys:
+            standby.jobs.close()
+            standby.process.terminate()
+        for standby in self._standbys:
+            standby.process.join(timeout=KILL_AFTER_TERMINATE_S)
+            self._discard(standby)
+        self._standbys.clear()
         self._wake_reader.close()
         self._wake_writer.close()

@@ -18,33 +18,15 @@ so the missing a' cannot matter there.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import torch
 from torch import nn
 
+from core.baselines.configs import DPBAConfig
 from core.baselines.potentials import PotentialShaping
 from core.rl.networks import ActorCritic, mlp
 from core.rl.transform import ShapingBatch, TransformContext
-
-
-@dataclass(frozen=True, kw_only=True)
-class DPBAConfig:
-    """Dynamic potential-based advice (Harutyunyan et al. 2015): a potential Φ(s, a) learned by TD on −r_h."""
-
-    potential_learning_rate: float = 1e-3
-    """Adam step size of the potential network Phi(s, a)."""
-    potential_steps: int = 32
-    """Full-batch semi-gradient TD (SARSA) steps on Phi per batch; targets are recomputed at every step."""
-    potential_hidden_sizes: tuple[int, ...] = (64, 64)
-    """Hidden widths of the tanh MLP Phi(s, a) on [normalised obs, action features]."""
-
-    def __post_init__(self) -> None:
-        for name in ("potential_learning_rate", "potential_steps"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"DPBAConfig.{name} must be > 0, got {getattr(self, name)}")
-
 
 # -- the math --------------------------------------------------------------------------------------------------
 

@@ -21,53 +21,18 @@ shared PPO loop unchanged. The defaults follow the reference's run_mujoco.py: β
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import torch
 from torch import nn
 
+from core.baselines.configs import LirpgConfig, LirpgVariant
 from core.rl.networks import ActorCritic, mlp
 from core.rl.ppo import clipped_surrogate_loss
 from core.rl.returns import gae_advantages
 from core.rl.transform import RewardTransform, ShapingBatch, TransformContext
 from core.shaping.estimators import standardised_advantages
 from core.shaping.primary_critic import PrimaryCritic, PrimaryTargets
-
-LirpgVariant = Literal["mixed", "intrinsic_only"]
-
-
-@dataclass(frozen=True, kw_only=True)
-class LirpgConfig:
-    """LIRPG (Zheng et al. 2018): intrinsic reward tanh(MLP(s, a)) learned through a look-ahead policy step."""
-
-    lirpg_variant: LirpgVariant = "mixed"
-    """mixed: PPO trains on r_p + lambda f (LIRPG); intrinsic_only: on lambda f alone (LIRPG_In)."""
-    intrinsic_coef: float = 1.0
-    """lambda, the weight of f = tanh(MLP(s, a)) in the training reward (the reference's r_in_coef = 1)."""
-    intrinsic_learning_rate: float = 1e-4
-    """beta, Adam step size of the intrinsic-reward parameters eta (the reference's lr_beta)."""
-    lookahead_learning_rate: float = 3e-4
-    """alpha of the look-ahead step theta' = theta - alpha grad_theta L_mix (the reference uses PPO's rate)."""
-    lookahead_clip_coef: float = 0.2
-    """Surrogate clipping epsilon of L_mix and L_ex (PPO's clip_coef, which the transform does not see)."""
-    intrinsic_hidden_sizes: tuple[int, ...] = (64, 64)
-    """Hidden widths of the tanh MLP of the intrinsic reward f_eta(s, a)."""
-
-    def __post_init__(self) -> None:
-        if self.lirpg_variant not in ("mixed", "intrinsic_only"):
-            raise ValueError(
-                f"lirpg_variant must be 'mixed' or 'intrinsic_only', got {self.lirpg_variant!r}"
-            )
-        for name in (
-            "intrinsic_coef",
-            "intrinsic_learning_rate",
-            "lookahead_learning_rate",
-            "lookahead_clip_coef",
-        ):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"LirpgConfig.{name} must be > 0, got {getattr(self, name)}")
-
 
 # -- the math --------------------------------------------------------------------------------------------------
 

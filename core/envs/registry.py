@@ -9,20 +9,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from core.envs.catalog import CONTINUOUS_CARTPOLE_ID, LISTED_ENV_IDS
 from core.envs.mujoco_variables import is_mujoco_env, mujoco_observation_names
 from core.envs.variables import DOCUMENTED_SCALARS, EnvDescription, describe_spaces
 from core.envs.wrappers import DelayedReward
-
-CONTINUOUS_CARTPOLE_ID = "ContinuousCartPole-v0"
-
-LISTED_ENV_IDS: tuple[str, ...] = (
-    "CartPole-v1",
-    CONTINUOUS_CARTPOLE_ID,
-    "Hopper-v5",
-    "HalfCheetah-v5",
-    "Walker2d-v5",
-)
-"""The environments RewardLab lists and tests; any other registered Gymnasium id also works by name."""
 
 
 def register_envs() -> None:
@@ -37,11 +27,6 @@ def register_envs() -> None:
 
 
 register_envs()
-
-
-def list_env_ids() -> tuple[str, ...]:
-    """The env ids RewardLab lists in its UI and tests."""
-    return LISTED_ENV_IDS
 
 
 def registered_env_ids() -> tuple[str, ...]:

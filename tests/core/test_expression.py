@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from core.envs.registry import describe_env, list_env_ids
+from core.envs.catalog import list_env_ids
+from core.envs.registry import describe_env
 from core.envs.variables import EnvDescription
 from core.rewards import (
     HELPER_FUNCTIONS,

@@ -1,0 +1,201 @@
+"""How long a designer waits after Start: POST /api/runs -> running -> the first metric point, on the local
+backend, with cold worker processes (a fresh interpreter per run) and with warm ones (started ahead, torch
+imported), side by side in one run.
+
+    python benchmarks/first_metric.py [--rounds 5] [--env CartPole-v1] [--method ppo] [--num-steps 2048]
+
+Each mode gets its own ``rewardlab serve`` (SQLite in a temporary folder, no viewer, one worker slot,
+worker niceness 0). After the service answers, the benchmark waits ``--settle`` seconds, as a person opening
+the page would, then per round posts a run, polls ``GET /api/runs/{id}`` and ``GET /api/runs/{id}/metrics``
+every 10 ms, cancels the run once its first point is in and waits for the run to end (and a warm process to be
+ready again) before the next round. Target (issue 17): the first metric within 1 s of Start for CartPole.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import httpx
+
+LOOPBACK = "127.0.0.1"
+POLL_S = 0.01
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind((LOOPBACK, 0))
+        return int(sock.getsockname()[1])
+
+
+def _rss_mib(pid: int) -> float:
+    """Resident memory of ``pid`` in MiB (Linux: /proc/PID/status)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def _children(pid: int) -> list[int]:
+    """The direct children of ``pid`` (Linux: /proc/PID/task/*/children)."""
+    found = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        with contextlib.suppress(OSError):
+            found += [int(c) for c in (task / "children").read_text().split()]
+    return found
+
+
+def _memory(service_pid: int) -> str:
+    """``service 180 MiB; children 412, 35 MiB``: what the service and its processes hold now."""
+    children = []
+    for pid in _children(service_pid):
+        with contextlib.suppress(OSError):
+            children.append(f"{_rss_mib(pid):.0f}")
+    return f"service {_rss_mib(service_pid):.0f} MiB; its processes {', '.join(children) or 'none'} MiB"
+
+
+@contextlib.contextmanager
+def _service(folder: Path, *, warm: bool) -> Iterator[tuple[httpx.Client, int]]:
+    port = _free_port()
+    env = {
+        **os.environ,
+        "REWARDLAB_WARM_WORKERS": "true" if warm else "false",
+        "REWARDLAB_WORKER_NICENESS": "0",
+        "REWARDLAB_SCHEDULER_TICK_S": "0.05",
+    }
+    command = [
+        sys.executable,
+        "-m",
+        "app",
+        "serve",
+        "--port",
+        str(port),
+        "--db",
+        str(folder / "bench.db"),
+        "--artifact-root",
+        str(folder / "runs"),
+        "--max-workers",
+        "1",
+        "--no-viewer",
+    ]
+    log = (folder / "service.log").open("w")
+    process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
+    try:
+        with httpx.Client(base_url=f"http://{LOOPBACK}:{port}", timeout=30) as client:
+            deadline = time.monotonic() + 60
+            while True:
+                with contextlib.suppress(httpx.TransportError):
+                    if client.get("/api/health").status_code == 200:
+                        break
+                if time.monotonic() > deadline or process.poll() is not None:
+                    raise RuntimeError(f"the service did not start; see {folder / 'service.log'}")
+                time.sleep(0.1)
+            yield client, process.pid
+    finally:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            process.kill()
+        log.close()
+
+
+def _one_round(
+    client: httpx.Client, body: dict[str, object], memory: Callable[[], str]
+) -> tuple[float, float]:
+    """Seconds from the POST to ``running`` and to the first stored metric point (and the memory then)."""
+    start = time.perf_counter()
+    response = client.post("/api/runs", json=body)
+    response.raise_for_status()
+    run_id = response.json()["id"]
+    running_at = None
+    while True:
+        now = time.perf_counter()
+        if running_at is None:
+            status = client.get(f"/api/runs/{run_id}").json()["status"]
+            if status != "queued":
+                running_at = now
+            if status in ("failed", "cancelled", "finished"):
+                raise RuntimeError(f"run {run_id} ended as {status} before its first metric")
+        points = client.get(f"/api/runs/{run_id}/metrics")
+        if points.status_code == 200 and _has_point(points.json()):
+            first_metric_at = time.perf_counter()
+            print(f"  at the first metric: {memory()}")
+            break
+        if now - start > 120:
+            raise RuntimeError(f"run {run_id} had no metric within 120 s")
+        time.sleep(POLL_S)
+    client.post(f"/api/runs/{run_id}/cancel")
+    deadline = time.monotonic() + 60
+    while client.get(f"/api/runs/{run_id}").json()["status"] == "running":
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"run {run_id} did not stop after its cancel")
+        time.sleep(0.1)
+    assert running_at is not None
+    return running_at - start, first_metric_at - start
+
+
+def _has_point(payload: object) -> bool:
+    """True once a metrics response holds a point, whichever of the API's shapes it has."""
+    if isinstance(payload, dict):
+        return any(_has_point(value) for value in payload.values())
+    if isinstance(payload, list):
+        return len(payload) > 0
+    return False
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--env", default="CartPole-v1")
+    parser.add_argument("--method", default="ppo")
+    parser.add_argument("--num-steps", type=int, default=2048, help="PPO rollout length of the run")
+    parser.add_argument(
+        "--settle", type=float, default=15.0, help="seconds between start-up and the first POST"
+    )
+    args = parser.parse_args()
+    body = {
+        "env": args.env,
+        "method": args.method,
+        "total_steps": 1_000_000,
+        "seed": 1,
+        "config": {"num_steps": args.num_steps},
+    }
+    print(
+        f"{args.env}, {args.method}, rollouts of {args.num_steps} steps, {args.rounds} rounds per mode"
+    )
+    results = {}
+    for warm in (False, True):
+        mode = "warm" if warm else "cold"
+        with tempfile.TemporaryDirectory() as folder, _service(Path(folder), warm=warm) as client:
+            time.sleep(args.settle)
+            rounds = []
+            for _ in range(args.rounds):
+                rounds.append(_one_round(client, body))
+                time.sleep(
+                    args.settle if warm else 1.0
+                )  # warm: the next process gets ready meanwhile
+        running = statistics.median(r[0] for r in rounds)
+        first = statistics.median(r[1] for r in rounds)
+        results[mode] = first
+        print(
+            f"{mode}: POST -> running {running * 1000:.0f} ms, POST -> first metric {first:.2f} s "
+            f"(median; rounds {', '.join(f'{r[1]:.2f}' for r in rounds)})"
+        )
+    print(f"cold / warm first metric: {results['cold'] / results['warm']:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
