@@ -179,14 +179,17 @@ def main() -> None:
     results = {}
     for warm in (False, True):
         mode = "warm" if warm else "cold"
-        with tempfile.TemporaryDirectory() as folder, _service(Path(folder), warm=warm) as client:
+        with (
+            tempfile.TemporaryDirectory() as folder,
+            _service(Path(folder), warm=warm) as (client, pid),
+        ):
             time.sleep(args.settle)
+            print(f"{mode}, idle: {_memory(pid)}")
             rounds = []
             for _ in range(args.rounds):
-                rounds.append(_one_round(client, body))
-                time.sleep(
-                    args.settle if warm else 1.0
-                )  # warm: the next process gets ready meanwhile
+                rounds.append(_one_round(client, body, lambda pid=pid: _memory(pid)))
+                # Warm: the next process gets ready meanwhile.
+                time.sleep(args.settle if warm else 1.0)
         running = statistics.median(r[0] for r in rounds)
         first = statistics.median(r[1] for r in rounds)
         results[mode] = first
