@@ -75,9 +75,9 @@ class Settings(BaseSettings):
     scheduler_tick_s: float = Field(default=0.2, gt=0)
     """Longest the scheduler sleeps between looks at its workers and the queue."""
     warm_workers: bool = True
-    """Keep a worker process started ahead for each free slot of the local backend (torch, gymnasium and the
-    project imported), so a run starts training at once instead of after a new interpreter's imports. Each
-    process still trains one run and exits; a fresh one takes its place."""
+    """Fork each local worker from a fork server that imported torch, Gymnasium and the project once at start,
+    so a run starts training in about 0.1 s rather than after a fresh interpreter's imports (seconds). Each run
+    still gets a process of its own; false spawns a fresh interpreter per run."""
     worker_niceness: int = Field(default=10, ge=0, le=19)
     """``os.nice`` increment of the training processes, so the API stays responsive while they use every core."""
     sse_poll_interval_s: float = Field(default=0.25, gt=0)

@@ -519,6 +519,8 @@ class RunsPublic(BaseModel):
 class MetricSeries(BaseModel):
     steps: list[int]
     values: list[float]
+    points: int | None = None
+    """How many points the series has at full resolution, when ``max_points`` reduced it; else null."""
 
 
 class MetricsPublic(BaseModel):

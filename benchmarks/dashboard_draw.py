@@ -16,6 +16,9 @@ measured on). ``--keys all`` puts ten metric keys on every iteration instead (th
 gives ten times the points, drawn on every chart of the page).
 
 Run: ``python benchmarks/dashboard_draw.py`` (seeding 100k iterations takes about a minute on 2 cores).
+``--before REF`` also serves the page of an older commit (its ``frontend_static/``, from ``git archive``) with
+this API and the same database, and measures both in one run. Target (issue 17): the first chart in under
+300 ms.
 """
 
 from __future__ import annotations
@@ -24,11 +27,13 @@ import argparse
 import math
 import socket
 import statistics
+import subprocess
 import tempfile
 import threading
 import time
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
 import uvicorn
 from playwright.sync_api import sync_playwright
@@ -53,6 +58,7 @@ CHROMIUM_ARGS = [
     "--disable-sync",
     "--no-first-run",
 ]
+REPO = Path(__file__).resolve().parent.parent
 STEPS_PER_ITERATION = 2048
 ALL_KEYS = (
     "rollout/episode_return",
@@ -127,11 +133,15 @@ def seed_database(database_url: str, iterations: int, keys: tuple[str, ...]) -> 
 
 
 class Server:
-    def __init__(self, settings: Settings) -> None:
+    def __init__(self, settings: Settings, frontend: Path | None = None) -> None:
         self.socket = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.socket.bind(("127.0.0.1", 0))
         self.url = f"http://127.0.0.1:{self.socket.getsockname()[1]}"
-        app = create_app(settings, runner=IdleRunner())
+        if frontend is None:
+            app = create_app(settings, runner=IdleRunner())
+        else:  # another commit's page on this API
+            with mock.patch("app.main.find_frontend_dir", return_value=frontend):
+                app = create_app(settings, runner=IdleRunner())
         self.server = uvicorn.Server(
             uvicorn.Config(app, log_level="warning", timeout_graceful_shutdown=1)
         )
@@ -194,6 +204,9 @@ def main() -> None:
     parser.add_argument(
         "--db", type=Path, help="keep the seeded database here, and reuse it if it exists"
     )
+    parser.add_argument(
+        "--before", default=None, metavar="REF", help="also measure the page of this commit"
+    )
     args = parser.parse_args()
     keys = ALL_KEYS if args.keys == "all" else ALL_KEYS[:1]
     with tempfile.TemporaryDirectory() as folder:
@@ -209,22 +222,41 @@ def main() -> None:
                 f"in {time.perf_counter() - start:.1f} s"
             )
         settings = Settings(database_url=database_url, artifact_root=Path(folder) / "runs")
-        with Server(settings) as server:
-            results = measure(server.url, args.repeats)
-    print(f"return chart: {results[0]['points']:,} points; median of {len(results)} page loads:")
-    for name, label in (
+        pages: dict[str, Path | None] = {}
+        if args.before is not None:
+            old = Path(folder) / "before"
+            old.mkdir()
+            archive = subprocess.run(
+                ["git", "-C", str(REPO), "archive", args.before, "frontend_static"],
+                capture_output=True,
+                check=True,
+            ).stdout
+            subprocess.run(["tar", "-x", "-C", str(old)], input=archive, check=True)
+            pages[f"page at {args.before}"] = old / "frontend_static"
+        pages["page now"] = None
+        for label, frontend in pages.items():
+            with Server(settings, frontend) as server:
+                report(label, measure(server.url, args.repeats))
+
+
+def report(label: str, results: list[dict[str, Any]]) -> None:
+    print(
+        f"{label}: return chart first drawn with {results[0]['points']:,} points; "
+        f"median of {len(results)} page loads:"
+    )
+    for name, text in (
         ("firstDrawMs", "navigation start -> first chart draw"),
         ("dataLoadedMs", "navigation start -> run and metrics loaded"),
-        ("metricsRequestMs", "GET /api/runs/1/metrics (request to last byte)"),
+        ("metricsRequestMs", "first GET /api/runs/1/metrics (request to last byte)"),
         ("mountToFirstDrawMs", "run page mount -> first chart draw"),
     ):
         values = [r[name] for r in results if r[name] is not None]
         print(
-            f"  {label:<48} {statistics.median(values):8.0f} ms  (all: {', '.join(f'{v:.0f}' for v in values)})"
+            f"  {text:<54} {statistics.median(values):8.0f} ms  (all: {', '.join(f'{v:.0f}' for v in values)})"
         )
     size = results[0]["metricsBytes"]
     if size:
-        print(f"  metrics JSON: {size / 1e6:.1f} MB")
+        print(f"  metrics JSON of the first paint: {size / 1e6:.2f} MB")
 
 
 if __name__ == "__main__":

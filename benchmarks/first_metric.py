@@ -1,14 +1,13 @@
 """How long a designer waits after Start: POST /api/runs -> running -> the first metric point, on the local
-backend, with cold worker processes (a fresh interpreter per run) and with warm ones (started ahead, torch
-imported), side by side in one run.
+backend, with cold worker processes (a fresh interpreter per run) and with warm ones (forked from a fork server
+that imported torch and the project at start), side by side in one run.
 
     python benchmarks/first_metric.py [--rounds 5] [--env CartPole-v1] [--method ppo] [--num-steps 2048]
 
 Each mode gets its own ``rewardlab serve`` (SQLite in a temporary folder, no viewer, one worker slot,
 worker niceness 0). After the service answers, the benchmark waits ``--settle`` seconds, as a person opening
 the page would, then per round posts a run, polls ``GET /api/runs/{id}`` and ``GET /api/runs/{id}/metrics``
-every 10 ms, cancels the run once its first point is in and waits for the run to end (and a warm process to be
-ready again) before the next round. Target (issue 17): the first metric within 1 s of Start for CartPole.
+every 10 ms, cancels the run once its first point is in and waits for the run to end before the next round. Target (issue 17): the first metric within 1 s of Start for CartPole.
 """
 
 from __future__ import annotations
@@ -188,8 +187,7 @@ def main() -> None:
             rounds = []
             for _ in range(args.rounds):
                 rounds.append(_one_round(client, body, lambda pid=pid: _memory(pid)))
-                # Warm: the next process gets ready meanwhile.
-                time.sleep(args.settle if warm else 1.0)
+                time.sleep(1.0)
         running = statistics.median(r[0] for r in rounds)
         first = statistics.median(r[1] for r in rounds)
         results[mode] = first

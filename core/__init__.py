@@ -45,15 +45,6 @@ if TYPE_CHECKING:  # the same names, for type checkers and editors
         helper_metric_key,
         is_metric_key,
     )
-    from core.helper_weight_map import DEFAULT_GRID_SIZE as HELPER_WEIGHT_MAP_DEFAULT_SIZE
-    from core.helper_weight_map import MAX_GRID_SIZE as HELPER_WEIGHT_MAP_MAX_SIZE
-    from core.helper_weight_map import MIN_GRID_SIZE as HELPER_WEIGHT_MAP_MIN_SIZE
-    from core.helper_weight_map import (
-        HelperWeightMap,
-        HelperWeightMapError,
-        default_variables,
-        helper_weight_map,
-    )
     from core.methods import METHODS, MethodSpec, config_from_dict, get_method, make_train_config
     from core.provenance import (
         RUN_CONFIG_FILE,
@@ -100,7 +91,16 @@ if TYPE_CHECKING:  # the same names, for type checkers and editors
     from core.shaping.verdict import WINDOW_FRACTION as VERDICT_WINDOW_FRACTION
     from core.shaping.verdict import HelperVerdict, SeedAgreement, helper_verdict, seed_agreement
     from core.tensorboard import TensorBoardWriter
-    from core.train import train
+    from core.training import train
+    from core.weight_map import DEFAULT_GRID_SIZE as HELPER_WEIGHT_MAP_DEFAULT_SIZE
+    from core.weight_map import MAX_GRID_SIZE as HELPER_WEIGHT_MAP_MAX_SIZE
+    from core.weight_map import MIN_GRID_SIZE as HELPER_WEIGHT_MAP_MIN_SIZE
+    from core.weight_map import (
+        HelperWeightMap,
+        HelperWeightMapError,
+        default_variables,
+        helper_weight_map,
+    )
 
 _PUBLIC: dict[str, tuple[str, str]] = {
     "DEVICE_PATTERN": ("core.config", "DEVICE_PATTERN"),
@@ -131,13 +131,13 @@ _PUBLIC: dict[str, tuple[str, str]] = {
     "RunFinished": ("core.events", "RunFinished"),
     "helper_metric_key": ("core.events", "helper_metric_key"),
     "is_metric_key": ("core.events", "is_metric_key"),
-    "HELPER_WEIGHT_MAP_DEFAULT_SIZE": ("core.helper_weight_map", "DEFAULT_GRID_SIZE"),
-    "HELPER_WEIGHT_MAP_MAX_SIZE": ("core.helper_weight_map", "MAX_GRID_SIZE"),
-    "HELPER_WEIGHT_MAP_MIN_SIZE": ("core.helper_weight_map", "MIN_GRID_SIZE"),
-    "HelperWeightMap": ("core.helper_weight_map", "HelperWeightMap"),
-    "HelperWeightMapError": ("core.helper_weight_map", "HelperWeightMapError"),
-    "default_variables": ("core.helper_weight_map", "default_variables"),
-    "helper_weight_map": ("core.helper_weight_map", "helper_weight_map"),
+    "HELPER_WEIGHT_MAP_DEFAULT_SIZE": ("core.weight_map", "DEFAULT_GRID_SIZE"),
+    "HELPER_WEIGHT_MAP_MAX_SIZE": ("core.weight_map", "MAX_GRID_SIZE"),
+    "HELPER_WEIGHT_MAP_MIN_SIZE": ("core.weight_map", "MIN_GRID_SIZE"),
+    "HelperWeightMap": ("core.weight_map", "HelperWeightMap"),
+    "HelperWeightMapError": ("core.weight_map", "HelperWeightMapError"),
+    "default_variables": ("core.weight_map", "default_variables"),
+    "helper_weight_map": ("core.weight_map", "helper_weight_map"),
     "METHODS": ("core.methods", "METHODS"),
     "MethodSpec": ("core.methods", "MethodSpec"),
     "config_from_dict": ("core.methods", "config_from_dict"),
@@ -191,7 +191,7 @@ _PUBLIC: dict[str, tuple[str, str]] = {
     "helper_verdict": ("core.shaping.verdict", "helper_verdict"),
     "seed_agreement": ("core.shaping.verdict", "seed_agreement"),
     "TensorBoardWriter": ("core.tensorboard", "TensorBoardWriter"),
-    "train": ("core.train", "train"),
+    "train": ("core.training", "train"),
 }
 """Public name -> (module, name in that module)."""
 

@@ -216,9 +216,13 @@ export function deleteRun(runId, options) {
   return request("DELETE", `/api/runs/${runId}`, options);
 }
 
-/** GET /api/runs/{id}/metrics?keys=&after= -> {"series": {key: {steps, values}}, "last_step"} */
-export function getRunMetrics(runId, { keys, after, ...options } = {}) {
-  const params = { keys: keys ? keys.join(",") : undefined, after };
+/**
+ * GET /api/runs/{id}/metrics?keys=&after=&max_points= -> {"series": {key: {steps, values, points}}, "last_step"}.
+ * With maxPoints, a longer series comes reduced for drawing (its first and last point exact) and says in
+ * ``points`` how many it has at full resolution.
+ */
+export function getRunMetrics(runId, { keys, after, maxPoints, ...options } = {}) {
+  const params = { keys: keys ? keys.join(",") : undefined, after, max_points: maxPoints };
   return request("GET", `/api/runs/${runId}/metrics`, { ...options, params });
 }
 

@@ -107,3 +107,18 @@ def test_each_methods_transform_is_a_reward_transform():
         module, _, name = spec.transform.partition(":")
         transform_cls = getattr(__import__(module, fromlist=[name]), name)
         assert issubclass(transform_cls, RewardTransform), spec.id
+
+
+def test_no_public_name_of_a_lazy_package_is_also_one_of_its_modules():
+    # Importing a submodule binds it on its package under its own name, which would hide a lazily imported
+    # public name of the same spelling (core.train the function vs a module core/train.py).
+    import pkgutil
+
+    import core.rewards
+
+    for package in (core, core.rewards):
+        modules = {m.name for m in pkgutil.iter_modules(package.__path__)}
+        assert not modules & set(package.__all__), (
+            package.__name__,
+            modules & set(package.__all__),
+        )

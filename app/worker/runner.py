@@ -1,10 +1,14 @@
-"""The local backend: each run in its own ``spawn``-ed process on this machine, ``max_workers`` at once.
+"""The local backend: each run in a process of its own on this machine, ``max_workers`` at once.
 
 The scheduler (:class:`~app.worker.scheduling.SchedulingRunner`) is shared with the Ray backend; this module
-says how a local job is launched (a process running :func:`~app.worker.standby.standby_main`, which imports
-torch and then trains the one run it is sent), noticed when it ends (its process sentinel, so even a SIGKILL is
-seen at once), and stopped (SIGTERM, then SIGKILL). With ``warm_workers`` a process per free slot is started
-ahead, so a run posted to an idle service skips the interpreter's start and torch's import.
+says how a local job is launched (a process running :func:`~app.worker.job.run_job`), noticed when it ends
+(its process sentinel, so even a SIGKILL is seen at once), and stopped (SIGTERM, then SIGKILL).
+
+With ``warm_workers`` (the default) each worker is forked from multiprocessing's fork server, which imported
+torch, Gymnasium and the project once (:data:`~app.worker.preload.PRELOAD`), started with the runner: a run
+starts training about 0.1 s after it is claimed instead of after a fresh interpreter's imports. The fork server
+never trains, so every run still gets a clean process of its own, and a crash or a leak stays with its run.
+Without it, each worker is a fresh ``spawn``-ed interpreter.
 """
 
 from __future__ import annotations
@@ -13,6 +17,10 @@ import contextlib
 import logging
 import multiprocessing
 import multiprocessing.connection
+import multiprocessing.context
+import multiprocessing.forkserver
+import os
+import signal
 import threading
 import time
 from dataclasses import dataclass
@@ -23,6 +31,9 @@ from sqlalchemy.orm import Session
 
 from app.config import Settings
 from app.db.crud.queue import set_worker_pid
+from app.worker.job import run_job
+from app.worker.preload import PRELOAD
+from app.worker.recovery import pid_alive
 from app.worker.scheduling import (
     Job,
     Runner,
@@ -30,7 +41,6 @@ from app.worker.scheduling import (
     WorkerStatus,
     describe_exit,
 )
-from app.worker.standby import standby_main
 
 __all__ = [
     "KILL_AFTER_TERMINATE_S",
@@ -44,15 +54,8 @@ logger = logging.getLogger(__name__)
 
 KILL_AFTER_TERMINATE_S = 2.0
 """A worker that ignores SIGTERM this long gets SIGKILL."""
-
-
-@dataclass(kw_only=True)
-class _Standby:
-    """A started worker process that has no run yet; it trains the first job sent on ``jobs``."""
-
-    process: BaseProcess
-    jobs: multiprocessing.connection.Connection
-    started_at: float
+FORK_SERVER_LOST = 255
+"""The exit code multiprocessing reports for a worker whose fork server died (its status pipe closed)."""
 
 
 @dataclass(kw_only=True)
@@ -64,7 +67,8 @@ class _Worker(Job):
 
 
 class LocalProcessRunner(SchedulingRunner[_Worker]):
-    """Each run in its own ``spawn``-ed process, at most ``max_workers`` at once, the rest queued.
+    """Each run in its own process (forked from the preloaded fork server, or ``spawn``-ed), at most
+    ``max_workers`` at once, the rest queued.
 
     The scheduler thread wakes on a worker's exit (its process sentinel), on ``start``/``cancel``, or every
     ``tick_s``; a worker that died (even by SIGKILL) fails its run with the exit's description
@@ -97,10 +101,16 @@ class LocalProcessRunner(SchedulingRunner[_Worker]):
         )
         self.max_workers = max_workers
         self.warm_workers = warm_workers
-        self._standbys: list[
-            _Standby
-        ] = []  # only the scheduler thread touches it (and shutdown, after it)
-        self._context = multiprocessing.get_context("spawn")
+        self._context: (
+            multiprocessing.context.ForkServerContext | multiprocessing.context.SpawnContext
+        )
+        if warm_workers:
+            self._context = multiprocessing.get_context("forkserver")
+            # One fork server per service process; it preloads while the service starts (no-op if running).
+            self._context.set_forkserver_preload(list(PRELOAD))
+            multiprocessing.forkserver.ensure_running()
+        else:
+            self._context = multiprocessing.get_context("spawn")
         # A pipe rather than a threading.Event: the scheduler waits on it and on the workers' sentinels at once.
         self._wake_reader, self._wake_writer = self._context.Pipe(duplex=False)
         self._wake_lock = threading.Lock()
@@ -125,116 +135,34 @@ class LocalProcessRunner(SchedulingRunner[_Worker]):
         """Run id -> pid of each live worker (for tests and diagnostics)."""
         return {job.run_id: job.pid for job in self._own_jobs()}
 
-    @property
-    def standby_pids(self) -> list[int]:
-        """Pids of the processes started ahead that have no run yet (for tests and diagnostics)."""
-        return [s.process.pid for s in list(self._standbys) if s.process.pid is not None]
-
     # --- the backend --------------------------------------------------------------------------------------
 
     def _free_slots(self) -> int:
         return self.max_workers - len(self._own_jobs())
 
     def _launch(self, run_id: int) -> _Worker | None:
-        job = {
-            "run_id": run_id,
-            "database_url": self.database_url,
-            "runs_dir": str(self.runs_dir),
-            "heartbeat_interval_s": self.heartbeat_interval_s,
-        }
-        # A process started ahead, else a new one (it gets the job at once and trains after its imports).
-        while True:
-            standby = self._take_standby()
-            fresh = standby is None
-            try:
-                if standby is None:
-                    standby = self._start_standby(name=f"rewardlab-run-{run_id}", ahead=False)
-                standby.jobs.send(job)
-            except OSError as error:
-                if standby is not None:
-                    self._discard(standby)
-                if not fresh:  # one started ahead died since it was checked: try the next one
-                    continue
-                # No process to be had (EAGAIN, ENOMEM): the run fails, saying so.
-                self._fail_to_launch(run_id, f"could not start a worker process: {error}")
-                return None
-            standby.jobs.close()
-            break
-        process = standby.process
-        assert process.pid is not None  # started
-        with Session(self._engine) as session, session.begin():
-            set_worker_pid(session=session, run_id=run_id, pid=process.pid)
-        logger.info(
-            "run %d: worker process %d, started %.1f s before",
-            run_id,
-            process.pid,
-            time.monotonic() - standby.started_at,
-        )
-        return _Worker(run_id=run_id, process=process, pid=process.pid)
-
-    # --- processes started ahead ------------------------------------------------------------------------------
-
-    def _start_standby(self, *, name: str = "rewardlab-worker", ahead: bool = True) -> _Standby:
-        """Start a worker process; it imports torch and the project, then waits for its one run.
-
-        Raises:
-            OSError: the system gave no process.
-        """
-        reader, writer = self._context.Pipe(duplex=False)
         process = self._context.Process(
-            target=standby_main,
-            kwargs={"jobs": reader, "niceness": self.niceness, "ahead": ahead},
-            name=name,
+            target=run_job,
+            kwargs={
+                "run_id": run_id,
+                "database_url": self.database_url,
+                "runs_dir": str(self.runs_dir),
+                "heartbeat_interval_s": self.heartbeat_interval_s,
+                "niceness": self.niceness,
+            },
+            name=f"rewardlab-run-{run_id}",
             daemon=True,
         )
         try:
             process.start()
-        except OSError:
-            reader.close()
-            writer.close()
-            raise
-        reader.close()  # the child holds its own copy
-        return _Standby(process=process, jobs=writer, started_at=time.monotonic())
-
-    def _take_standby(self) -> _Standby | None:
-        """The oldest live process started ahead (taken out of the pool), or None."""
-        while self._standbys:
-            standby = self._standbys.pop(0)
-            if standby.process.exitcode is None:
-                return standby
-            self._discard(standby)
-        return None
-
-    def _discard(self, standby: _Standby) -> None:
-        standby.jobs.close()
-        if standby.process.exitcode is None:
-            standby.process.kill()
-        standby.process.join(timeout=5)
-        with contextlib.suppress(ValueError):  # still running after a SIGKILL and 5 s: leave it be
-            standby.process.close()
-
-    def _replenish(self) -> None:
-        """Keep one process started ahead per free slot; replace any that died."""
-        for standby in [s for s in self._standbys if s.process.exitcode is not None]:
-            logger.warning(
-                "worker process %s started ahead exited with code %s; starting another",
-                standby.process.pid,
-                standby.process.exitcode,
-            )
-            self._standbys.remove(standby)
-            self._discard(standby)
-        if not self.warm_workers or self._stopping.is_set():
-            return
-        while len(self._standbys) < self._free_slots():
-            try:
-                self._standbys.append(self._start_standby())
-            except OSError as error:
-                logger.warning("could not start a worker process ahead: %s", error)
-                return
-
-    def _tick(self) -> None:
-        super()._tick()
-        self._replenish()
+        except OSError as error:  # no process to be had (EAGAIN, ENOMEM): the run fails, saying so
+            self._fail_to_launch(run_id, f"could not start a worker process: {error}")
+            return None
+        assert process.pid is not None  # started
+        with Session(self._engine) as session, session.begin():
+            set_worker_pid(session=session, run_id=run_id, pid=process.pid)
+        logger.info("run %d: worker process %d started", run_id, process.pid)
+        return _Worker(run_id=run_id, process=process, pid=process.pid)
 
     def _collect_ended(self) -> list[tuple[_Worker, str]]:
         ended = []
@@ -245,7 +173,22 @@ class LocalProcessRunner(SchedulingRunner[_Worker]):
             process.join()
             worker.exitcode = process.exitcode
             process.close()
-            ended.append((worker, describe_exit(worker.pid, worker.exitcode)))
+            reason = describe_exit(worker.pid, worker.exitcode)
+            if (
+                self.warm_workers
+                and worker.exitcode == FORK_SERVER_LOST
+                and worker.pid is not None
+                and pid_alive(worker.pid)
+            ):
+                # Its fork server died (the OOM killer, say): the worker lives on, but nothing would report its
+                # exit any more. Stopped, so that no run is trained by a process the runner cannot watch.
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(worker.pid, signal.SIGKILL)
+                reason = (
+                    f"worker process {worker.pid} was stopped: the fork server that started it died, so its "
+                    "end could no longer be seen (a new fork server starts the next runs)"
+                )
+            ended.append((worker, reason))
         return ended
 
     def _stop(self, worker: _Worker, *, wait: bool) -> None:
@@ -284,12 +227,5 @@ class LocalProcessRunner(SchedulingRunner[_Worker]):
             self._wake_writer.send_bytes(b"!")
 
     def _after_shutdown(self) -> None:
-        for standby in self._standbys:
-            standby.jobs.close()
-            standby.process.terminate()
-        for standby in self._standbys:
-            standby.process.join(timeout=KILL_AFTER_TERMINATE_S)
-            self._discard(standby)
-        self._standbys.clear()
         self._wake_reader.close()
         self._wake_writer.close()

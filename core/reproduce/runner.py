@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 from core.events import Episode, Event, Metrics, RunFinished
 from core.reproduce.experiments import Experiment, ReproductionRun, reproduction_runs
-from core.train import train
+from core.training import train
 
 EPISODE_COLUMNS = ("env_steps", "episode_return", "episode_length")
 METRIC_COLUMNS = ("env_steps", "key", "value")

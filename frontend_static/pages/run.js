@@ -37,6 +37,11 @@ const VERDICT_WORDS = {
 };
 const VIEWER_LABEL = "Open 3D view";
 
+/** Points per series worth sending for the first paint: two per device pixel across the window. */
+function displayPoints() {
+  return Math.max(512, 2 * Math.ceil(window.innerWidth * (window.devicePixelRatio || 1)));
+}
+
 export async function mount(root, { params, navigate }) {
   performance.clearMarks("run-page:first-chart-draw");
   performance.mark("run-page:mount");
@@ -69,11 +74,14 @@ class RunPage {
     let run;
     let metrics;
     let defaults;
+    let keys;
     try {
       [run, defaults] = await Promise.all([getRun(this.runId), getDefaultsByMethod()]);
       // Only the series the charts draw (not the per-episode ones, nor diagnostics no chart shows).
-      const keys = runChartSpecs(run.helpers.map((x) => x.name)).flatMap(specKeys);
-      metrics = await getRunMetrics(this.runId, { keys });
+      keys = runChartSpecs(run.helpers.map((x) => x.name)).flatMap(specKeys);
+      // First paint: each series reduced to what the widest chart can show (2 points per pixel column);
+      // the full resolution follows once the charts are drawn.
+      metrics = await getRunMetrics(this.runId, { keys, maxPoints: displayPoints() });
     } catch (error) {
       if (error instanceof ApiError && error.status === 404) {
         setChildren(
@@ -94,9 +102,38 @@ class RunPage {
     this.loaded = true;
     for (const event of this.buffer.splice(0)) this.onEvent(event);
     this.redraw();
+    if (Object.values(metrics.series).some((s) => s.points !== null && s.points !== undefined)) {
+      this.loadFullResolution(keys);
+    }
     this.refreshVerdicts();
     this.describeViewer();
     this.zMap.start();
+  }
+
+  /** Replace the first paint's reduced series by every point, so zoom and smoothing see all of them. */
+  async loadFullResolution(keys) {
+    let full;
+    try {
+      full = await getRunMetrics(this.runId, { keys });
+    } catch {
+      return; // the reduced series stay drawn; a reload or reconnect tries again
+    }
+    if (this.destroyed) return;
+    for (const [key, s] of Object.entries(full.series)) {
+      const drawn = this.series.get(key);
+      const last = s.steps.length ? s.steps[s.steps.length - 1] : -Infinity;
+      // Points that arrived live after this answer was read stay.
+      if (drawn) {
+        drawn.steps.forEach((step, i) => {
+          if (step > last) {
+            s.steps.push(step);
+            s.values.push(drawn.values[i]);
+          }
+        });
+      }
+      this.series.set(key, { steps: s.steps, values: s.values });
+    }
+    this.scheduleRedraw();
   }
 
   /** Say before any rollout how the viewer draws this env; with no scene, the button is off and says why. */

@@ -347,13 +347,27 @@ def test_metrics_are_series_by_key_with_keys_and_after_filters(client, session_f
         ],
     )
     body = client.get(f"/api/runs/{run['id']}/metrics").json()
+    full = None  # "points": the full resolution's size, only when max_points reduced the series
     assert body["series"]["train/value_loss"] == {
         "steps": [64, 128, 192],
         "values": [1.5, 0.5, 0.25],
+        "points": full,
     }
-    assert body["series"]["rollout/episode_return"] == {"steps": [64, 128], "values": [20.0, 25.0]}
-    assert body["series"]["episode/return"] == {"steps": [30, 100], "values": [30.0, 70.0]}
-    assert body["series"]["episode/length"] == {"steps": [30, 100], "values": [30.0, 70.0]}
+    assert body["series"]["rollout/episode_return"] == {
+        "steps": [64, 128],
+        "values": [20.0, 25.0],
+        "points": full,
+    }
+    assert body["series"]["episode/return"] == {
+        "steps": [30, 100],
+        "values": [30.0, 70.0],
+        "points": full,
+    }
+    assert body["series"]["episode/length"] == {
+        "steps": [30, 100],
+        "values": [30.0, 70.0],
+        "points": full,
+    }
     assert body["last_step"] == 192
 
     newer = client.get(f"/api/runs/{run['id']}/metrics", params={"after": 64}).json()
@@ -369,6 +383,41 @@ def test_metrics_are_series_by_key_with_keys_and_after_filters(client, session_f
     summary = client.get(f"/api/runs/{run['id']}").json()
     assert summary["env_steps"] == 192 and summary["iteration"] == 3
     assert summary["summary"]["latest_return"] == 25.0 and summary["summary"]["episodes"] == 2
+
+
+def test_max_points_reduces_long_series_for_drawing_and_keeps_the_last_point_exact(
+    client, session_factory
+):
+    run = client.post("/api/runs", json=run_body()).json()
+    values = [((i * 7919) % 1000) / 10 for i in range(1, 1001)]  # a jagged curve of 1,000 points
+    values[500] = 1e3  # one spike: a reduction for drawing must not lose it
+    store_metrics(
+        session_factory,
+        run["id"],
+        [
+            (64 * i, {"train/value_loss": v, "train/entropy": 0.5}, ())
+            for i, v in enumerate(values, 1)
+        ],
+    )
+    url = f"/api/runs/{run['id']}/metrics"
+    reduced = client.get(url, params={"max_points": 100}).json()
+    series = reduced["series"]["train/value_loss"]
+    assert series["points"] == 1000 and len(series["steps"]) <= 100
+    assert series["steps"][-1] == 64_000 and series["values"][-1] == values[-1]
+    assert series["steps"][0] == 64 and series["values"][0] == values[0]
+    assert max(series["values"]) == 1e3 and min(series["values"]) == min(values)
+    assert reduced["last_step"] == 64_000
+    # Short enough already: as stored, and said so.
+    assert (
+        client.get(url, params={"max_points": 1000}).json()["series"]["train/entropy"]["points"]
+        is None
+    )
+    assert len(client.get(url).json()["series"]["train/value_loss"]["steps"]) == 1000
+    refused = client.get(url, params={"max_points": 3})
+    assert refused.status_code == 422 and refused.json()["detail"][0]["loc"] == [
+        "query",
+        "max_points",
+    ]
 
 
 def test_metrics_csv_has_every_point_at_full_resolution(client, session_factory):

@@ -1,82 +1,97 @@
-"""The local runner's processes started ahead (``warm_workers``): one per free slot, each trains one run.
+"""The local runner's warm workers: each run forked from a fork server that preloaded torch and the project.
 
-Runs on SQLite only: the pool is the runner's own bookkeeping of processes; the store's part (the run's
-worker pid) is what every test of test_worker.py checks on both stores.
+Runs on SQLite only: the start method is the runner's own business; the store's part (the run's worker pid)
+is what every test of test_worker.py checks on both stores.
 """
 
 import os
 import signal
+import sys
+from pathlib import Path
 
+from app.worker.preload import PRELOAD
 from app.worker.recovery import pid_alive
 from tests.service_fixtures import submit
 
-STARTS_WITHIN_S = 120
-EXITS_WITHIN_S = 60
+WITHIN_S = 120
 
 
-def test_a_run_goes_to_a_process_started_ahead_and_a_fresh_one_takes_each_free_slot(
+def parent_pid(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+
+
+def modules_of(pid: int) -> str:
+    """The Python modules a process has mapped: their shared objects, from /proc/PID/maps."""
+    return Path(f"/proc/{pid}/maps").read_text()
+
+
+def test_each_run_is_forked_from_the_preloaded_server_into_a_process_of_its_own(
     make_settings, make_client, wait_for_status, poll
 ):
-    client = make_client(make_settings(max_workers=2))
+    client = make_client(make_settings(max_workers=1, warm_workers=True))
     runner = client.app.state.runner
-    ahead = poll(
-        lambda: sorted(runner.standby_pids) if len(runner.standby_pids) == 2 else None,
-        timeout=STARTS_WITHIN_S,
-    )
+    assert runner.warm_workers and "torch" in PRELOAD and "app.worker.job" in PRELOAD
 
-    long_run = submit(client, total_steps=1_000_000)
-    pid = poll(
-        lambda: client.get(f"/api/runs/{long_run}").json()["worker_pid"], timeout=STARTS_WITHIN_S
-    )
-    assert pid in ahead, "the run did not go to a process started ahead"
-    poll(
-        lambda: client.get(f"/api/runs/{long_run}").json()["env_steps"] > 0, timeout=STARTS_WITHIN_S
-    )
-    # One slot is busy, so one process waits: the other one started ahead, not a new one beside it.
-    assert runner.standby_pids == [p for p in ahead if p != pid]
-
-    client.post(f"/api/runs/{long_run}/cancel")
-    assert (
-        wait_for_status(client, long_run, {"cancelled"}, timeout=EXITS_WITHIN_S)["status"]
-        == "cancelled"
-    )
-    poll(lambda: not pid_alive(pid), timeout=EXITS_WITHIN_S)
-    # The trained process is gone for good; its slot gets a fresh process, never the used one.
-    refilled = poll(
-        lambda: runner.standby_pids if len(runner.standby_pids) == 2 else None,
-        timeout=STARTS_WITHIN_S,
-    )
-    assert pid not in refilled
-
-    runner.shutdown()  # ends the waiting processes too (the client's own shutdown then does nothing)
-    poll(lambda: not any(pid_alive(p) for p in refilled), timeout=EXITS_WITHIN_S)
+    workers, servers = [], set()
+    for seed in (1, 2):
+        run_id = submit(client, total_steps=1_000_000, seed=seed)
+        pid = poll(
+            lambda run_id=run_id: client.get(f"/api/runs/{run_id}").json()["worker_pid"],
+            timeout=WITHIN_S,
+        )
+        poll(
+            lambda run_id=run_id: client.get(f"/api/runs/{run_id}").json()["env_steps"] > 0,
+            timeout=WITHIN_S,
+        )
+        server = parent_pid(pid)
+        # Forked by the fork server (not the service), which holds torch's library already.
+        assert server != os.getpid() and "libtorch" in modules_of(server)
+        workers.append(pid)
+        servers.add(server)
+        client.post(f"/api/runs/{run_id}/cancel")
+        assert (
+            wait_for_status(client, run_id, {"cancelled"}, timeout=WITHIN_S)["status"]
+            == "cancelled"
+        )
+        poll(lambda pid=pid: not pid_alive(pid), timeout=WITHIN_S)
+    assert workers[0] != workers[1] and len(servers) == 1  # a fresh process per run, one server
 
 
-def test_a_process_that_died_while_waiting_is_replaced_and_the_next_run_still_trains(
+def test_a_killed_fork_server_fails_its_running_run_with_the_reason_and_the_next_run_trains(
     make_settings, make_client, wait_for_status, poll
 ):
-    client = make_client(make_settings(max_workers=1))
-    runner = client.app.state.runner
-    [dead] = poll(lambda: runner.standby_pids, timeout=STARTS_WITHIN_S)
-    os.kill(dead, signal.SIGKILL)
-    [fresh] = poll(lambda: [p for p in runner.standby_pids if p != dead], timeout=STARTS_WITHIN_S)
+    client = make_client(make_settings(max_workers=1, warm_workers=True))
+    first = submit(client, total_steps=1_000_000)
+    pid = poll(lambda: client.get(f"/api/runs/{first}").json()["worker_pid"], timeout=WITHIN_S)
+    server = parent_pid(pid)
+    os.kill(server, signal.SIGKILL)
+    poll(lambda: not pid_alive(server), timeout=WITHIN_S)
+    # Nothing reports that worker's end any more: the runner stops it and says why, rather than leave a
+    # run trained by a process it cannot watch.
+    run = wait_for_status(client, first, {"failed"}, timeout=WITHIN_S)
+    assert "fork server" in run["error"] and str(pid) in run["error"], run["error"]
+    poll(lambda: not pid_alive(pid), timeout=WITHIN_S)
 
-    run_id = submit(client)
-    run = wait_for_status(client, run_id, {"finished", "failed"}, timeout=STARTS_WITHIN_S)
+    second = submit(client, seed=2)
+    run = wait_for_status(client, second, {"finished", "failed"}, timeout=WITHIN_S)
     assert run["status"] == "finished", run["error"]
-    assert runner.status(run_id).pid == fresh
 
 
-def test_without_warm_workers_nothing_waits_and_each_run_gets_a_process_of_its_own(
-    make_settings, make_client, wait_for_status, poll
+def test_without_warm_workers_each_run_is_a_fresh_interpreter_spawned_by_the_service(
+    make_settings, make_client, poll
 ):
     client = make_client(make_settings(max_workers=1, warm_workers=False))
-    runner = client.app.state.runner
-    first, second = submit(client), submit(client, seed=2)
-    pids = []
-    for run_id in (first, second):
-        run = wait_for_status(client, run_id, {"finished", "failed"}, timeout=STARTS_WITHIN_S)
-        assert run["status"] == "finished", run["error"]
-        pids.append(runner.status(run_id).pid)
-    assert None not in pids and pids[0] != pids[1]
-    assert runner.standby_pids == []
+    run_id = submit(client, total_steps=1_000_000)
+    pid = poll(lambda: client.get(f"/api/runs/{run_id}").json()["worker_pid"], timeout=WITHIN_S)
+    assert parent_pid(pid) == os.getpid()
+    assert Path(f"/proc/{pid}/exe").resolve() == Path(sys.executable).resolve()
+    client.post(f"/api/runs/{run_id}/cancel")
+    poll(lambda: not pid_alive(pid), timeout=WITHIN_S)
+
+
+def test_every_preloaded_module_imports():
+    # The fork server skips a preload module that fails to import, silently: each must exist.
+    import importlib
+
+    for module in PRELOAD:
+        importlib.import_module(module)

@@ -64,7 +64,7 @@ def stored_series(client, run_id):
     episodes = body.pop("episode/return")
     body.pop("episode/length")
     return {k: (v["steps"], v["values"]) for k, v in body.items()}, list(
-        zip(*episodes.values(), strict=True)
+        zip(episodes["steps"], episodes["values"], strict=True)
     )
 
 

@@ -39,6 +39,7 @@ from app.db.crud.driver import runs_version
 from app.db.crud.runs import NewRun
 from app.db.engine import read_only
 from app.db.models import ACTIVE_STATUSES
+from app.downsample import min_max_reduce
 from app.run_config import AcceptedRun, validate_run_request
 from app.run_summary import planned_steps
 from app.schemas import (
@@ -415,8 +416,19 @@ def read_run_metrics(
             description="Only points with step > after (a cursor).",
         ),
     ] = None,
+    max_points: Annotated[
+        int | None,
+        Query(
+            ge=4,
+            le=MAX_ROW_NUMBER,
+            description="Reduce each longer series to at most this many points for drawing: the first and "
+            "last point exactly, and between them each bucket's lowest and highest (2 per pixel column of "
+            "a chart). Default: full resolution.",
+        ),
+    ] = None,
 ) -> MetricsPublic:
-    """Series by key: ``{"series": {key: {"steps": [...], "values": [...]}}}``, full resolution.
+    """Series by key: ``{"series": {key: {"steps": [...], "values": [...]}}}``, full resolution unless
+    ``max_points`` asks for a reduction (a reduced series says how many points it has in ``points``).
 
     Steps are env steps. Besides core's metric keys, ``episode/return`` and ``episode/length`` hold one point
     per finished episode (its true primary return), at the env steps when it ended.
@@ -427,13 +439,16 @@ def read_run_metrics(
             session=session, run_id=run_id, keys=_parse_keys(keys), after=after
         )
     last_step = max((steps[-1] for steps, _ in series.values() if steps), default=None)
-    return MetricsPublic.model_construct(
-        series={
-            key: MetricSeries.model_construct(steps=steps, values=values)
-            for key, (steps, values) in series.items()
-        },
-        last_step=last_step,
-    )
+    public = {}
+    for key, (steps, values) in series.items():
+        if max_points is not None and len(steps) > max_points:
+            drawn_steps, drawn_values = min_max_reduce(steps, values, max_points)
+            public[key] = MetricSeries.model_construct(
+                steps=drawn_steps, values=drawn_values, points=len(steps)
+            )
+        else:
+            public[key] = MetricSeries.model_construct(steps=steps, values=values, points=None)
+    return MetricsPublic.model_construct(series=public, last_step=last_step)
 
 
 @router.get(
