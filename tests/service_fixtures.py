@@ -60,9 +60,6 @@ def service_settings(tmp_path: Path, **overrides: Any) -> Settings:
         "scheduler_tick_s": 0.1,
         "worker_niceness": 0,
         "sse_poll_interval_s": 0.05,
-        # Off: each test's service would start max_workers processes ahead, each importing torch, for runs
-        # most tests never post (test_warm_workers.py turns it on and tests it).
-        "warm_workers": False,
     }
     values.update(overrides)
     return Settings(**values)
