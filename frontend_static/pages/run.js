@@ -116,7 +116,7 @@ class RunPage {
     try {
       full = await getRunMetrics(this.runId, { keys });
     } catch {
-      return; // the reduced series stay drawn; a reload or reconnect tries again
+      return; // the reduced series stay drawn; reloading the page asks again
     }
     if (this.destroyed) return;
     for (const [key, s] of Object.entries(full.series)) {
