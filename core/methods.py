@@ -240,8 +240,14 @@ def config_from_dict(data: Mapping[str, Any]) -> TrainConfig:
     retired since are dropped.
 
     Raises:
-        ValueError: unknown method or hyperparameters, or invalid values (core's message).
+        ValueError: a required field (env_id, method, total_steps) missing, unknown method or
+            hyperparameters, or invalid values (core's message).
     """
+    missing = [name for name in ("env_id", "method", "total_steps") if name not in data]
+    if missing:
+        raise ValueError(
+            f"the run config has no {', '.join(missing)} (it needs env_id, method and total_steps)"
+        )
 
     def hyperparameters(group: Mapping[str, Any] | None) -> dict[str, Any]:
         return {

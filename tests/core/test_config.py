@@ -2,7 +2,7 @@ import dataclasses
 
 import pytest
 
-from core import METHODS, PPOConfig, TrainConfig, make_train_config
+from core import METHODS, PPOConfig, TrainConfig, config_from_dict, make_train_config
 from core.config import field_docs
 
 
@@ -79,3 +79,8 @@ def test_defaults_match_sb3_and_cleanrl():
         1,
     )
     assert ppo.minibatch_size == 64
+
+
+def test_a_stored_config_without_its_required_fields_is_refused_naming_them():
+    with pytest.raises(ValueError, match="no env_id, total_steps"):
+        config_from_dict({"method": "ppo", "seed": 3})
