@@ -7,34 +7,25 @@ that imported torch and the project at start), side by side in one run.
 Each mode gets its own ``rewardlab serve`` (SQLite in a temporary folder, no viewer, one worker slot,
 worker niceness 0). After the service answers, the benchmark waits ``--settle`` seconds, as a person opening
 the page would, then per round posts a run, polls ``GET /api/runs/{id}`` and ``GET /api/runs/{id}/metrics``
-every 10 ms, cancels the run once its first point is in and waits for the run to end before the next round. Target (issue 17): the first metric within 1 s of Start for CartPole.
+every 10 ms, cancels the run once its first point is in and waits for the run to end before the next round.
+The service is service_overhead.py's ``Service``. Target (issue 17): the first metric within 1 s of Start for
+CartPole.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import os
-import signal
-import socket
 import statistics
-import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import httpx
+from service_overhead import Service  # this folder is on sys.path when a benchmark runs as a script
 
-LOOPBACK = "127.0.0.1"
 POLL_S = 0.01
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind((LOOPBACK, 0))
-        return int(sock.getsockname()[1])
 
 
 def _rss_mib(pid: int) -> float:
@@ -65,48 +56,23 @@ def _memory(service_pid: int) -> str:
 
 @contextlib.contextmanager
 def _service(folder: Path, *, warm: bool) -> Iterator[tuple[httpx.Client, int]]:
-    port = _free_port()
-    env = {
-        **os.environ,
-        "REWARDLAB_WARM_WORKERS": "true" if warm else "false",
-        "REWARDLAB_WORKER_NICENESS": "0",
-        "REWARDLAB_SCHEDULER_TICK_S": "0.05",
-    }
-    command = [
-        sys.executable,
-        "-m",
-        "app",
-        "serve",
-        "--port",
-        str(port),
-        "--db",
-        str(folder / "bench.db"),
-        "--artifact-root",
-        str(folder / "runs"),
-        "--max-workers",
-        "1",
-        "--no-viewer",
-    ]
-    log = (folder / "service.log").open("w")
-    process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
+    """A client of a fresh service with one worker slot, and the service's pid."""
+    service = Service(
+        folder,
+        f"sqlite:///{folder / 'bench.db'}",
+        max_workers=1,
+        worker_niceness=0,
+        settings={
+            "REWARDLAB_WARM_WORKERS": "true" if warm else "false",
+            "REWARDLAB_SCHEDULER_TICK_S": "0.05",
+            "REWARDLAB_VIEWER": "false",
+        },
+    )
     try:
-        with httpx.Client(base_url=f"http://{LOOPBACK}:{port}", timeout=30) as client:
-            deadline = time.monotonic() + 60
-            while True:
-                with contextlib.suppress(httpx.TransportError):
-                    if client.get("/api/health").status_code == 200:
-                        break
-                if time.monotonic() > deadline or process.poll() is not None:
-                    raise RuntimeError(f"the service did not start; see {folder / 'service.log'}")
-                time.sleep(0.1)
-            yield client, process.pid
+        with httpx.Client(base_url=service.url, timeout=30) as client:
+            yield client, service.process.pid
     finally:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            process.kill()
-        log.close()
+        service.close()
 
 
 def _one_round(
@@ -127,7 +93,7 @@ def _one_round(
             if status in ("failed", "cancelled", "finished"):
                 raise RuntimeError(f"run {run_id} ended as {status} before its first metric")
         points = client.get(f"/api/runs/{run_id}/metrics")
-        if points.status_code == 200 and _has_point(points.json()):
+        if points.status_code == 200 and any(s["steps"] for s in points.json()["series"].values()):
             first_metric_at = time.perf_counter()
             print(f"  at the first metric: {memory()}")
             break
@@ -142,15 +108,6 @@ def _one_round(
         time.sleep(0.1)
     assert running_at is not None
     return running_at - start, first_metric_at - start
-
-
-def _has_point(payload: object) -> bool:
-    """True once a metrics response holds a point, whichever of the API's shapes it has."""
-    if isinstance(payload, dict):
-        return any(_has_point(value) for value in payload.values())
-    if isinstance(payload, list):
-        return len(payload) > 0
-    return False
 
 
 def main() -> None:

@@ -205,7 +205,9 @@ class Service:
         database_url: str,
         max_workers: int = 2,
         worker_niceness: int | None = None,
+        settings: dict[str, str] | None = None,
     ) -> None:
+        """``settings``: more ``REWARDLAB_*`` variables for the service (``{"REWARDLAB_VIEWER": "false"}``)."""
         self.database_url = database_url
         self.port = _free_port()
         self.url = f"http://{LOOPBACK}:{self.port}"
@@ -217,6 +219,7 @@ class Service:
         env.pop("REWARDLAB_TOKEN", None)
         if worker_niceness is not None:
             env["REWARDLAB_WORKER_NICENESS"] = str(worker_niceness)
+        env.update(settings or {})
         self.process = subprocess.Popen(
             [
                 sys.executable,

@@ -119,20 +119,11 @@ class RunPage {
       return; // the reduced series stay drawn; reloading the page asks again
     }
     if (this.destroyed) return;
-    for (const [key, s] of Object.entries(full.series)) {
-      const drawn = this.series.get(key);
-      const last = s.steps.length ? s.steps[s.steps.length - 1] : -Infinity;
-      // Points that arrived live after this answer was read stay.
-      if (drawn) {
-        drawn.steps.forEach((step, i) => {
-          if (step > last) {
-            s.steps.push(step);
-            s.values.push(drawn.values[i]);
-          }
-        });
-      }
-      this.series.set(key, { steps: s.steps, values: s.values });
-    }
+    const drawn = this.series;
+    this.series = new Map();
+    this.ingestMetrics(full);
+    // Then what was drawn: only its points newer than the answer (those that arrived live) are added.
+    this.ingestMetrics({ series: Object.fromEntries(drawn) });
     this.scheduleRedraw();
   }
 

@@ -1,4 +1,4 @@
-"""A state-space map of a helper's learned weight z at one of the run's checkpoints (``core.helper_weight_map``, in ``core/weight_map.py``).
+"""A state-space map of a helper's learned weight z at one of the run's checkpoints (``core.helper_weight_map``).
 
 The route is a plain ``def``: FastAPI runs it in the thread pool, so loading the checkpoint, playing the
 episode and evaluating the grid (tens to hundreds of milliseconds) never block the event loop.
