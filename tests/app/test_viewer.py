@@ -174,6 +174,9 @@ def test_each_opened_rollout_plays_in_a_viewer_of_its_own_up_to_the_pool_size(ho
         second = pool.open((2, 1), ppo)
         assert first is not second and first.port != second.port
         assert first.loaded_key == (1, 1) and second.loaded_key == (2, 1)
+        # Each opens playing; paused, a frame stays put however slow this machine is.
+        first.pause()
+        second.pause()
         first.show_frame(5)
         second.show_frame(9)  # independent playback: one does not move the other
         assert (first.frame, second.frame) == (5, 9)
