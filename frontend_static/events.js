@@ -90,6 +90,17 @@ export class EventStream {
     return () => this.subscribers.delete(fn);
   }
 
+  /** Resolves once the stream is live (at once if it is): what a page fetched before then may miss events. */
+  whenLive() {
+    return new Promise((resolve) => {
+      const off = this.onState((state) => {
+        if (state !== "live") return;
+        queueMicrotask(() => off());
+        resolve();
+      });
+    });
+  }
+
   /** `fn(state)` whenever the connection state changes; called once now. */
   onState(fn) {
     this.stateListeners.add(fn);

@@ -135,6 +135,9 @@ class ComparePage {
     this.statistic = query.get("statistic") === "mean" ? "mean" : "iqm";
     this.series = new Map(); // run id -> {steps, values}
     this.loaded = false;
+    this.buffer = []; // events that arrive while the page loads, replayed once it has
+    this.refreshing = null; // the runs' refetch in flight
+    this.refreshAgain = false;
     this.destroyed = false;
     this.scheduleRedraw = scheduleRedraw(() => this.redraw());
     this.verdicts = new Map(); // run id -> {byHelper: Map(name -> verdict), bands}
@@ -202,6 +205,10 @@ class ComparePage {
     this.render();
     await Promise.all([this.loadMetric(), this.loadVerdicts()]);
     this.loaded = true;
+    // A short run can start and finish while the page loads: replay what arrived meanwhile, then refetch the
+    // runs once the event stream is live, so that nothing missed before it connected stays stale.
+    for (const event of this.buffer.splice(0)) this.onEvent(event);
+    events.whenLive().then(() => this.refreshRunsSoon());
   }
 
   async loadMetric() {
@@ -357,9 +364,13 @@ class ComparePage {
   }
 
   onEvent(event) {
-    if (!this.loaded || this.destroyed) return;
+    if (this.destroyed) return;
+    if (!this.loaded) {
+      this.buffer.push(event);
+      return;
+    }
     if (event.kind === "reconnected") {
-      this.refreshRuns();
+      this.refreshRunsSoon();
       this.loadMetric();
       return;
     }
@@ -387,7 +398,27 @@ class ComparePage {
       run.status = data.status;
       if (data.status !== "running" && data.status !== "queued") this.loadVerdicts();
       this.scheduleRedraw();
+      // The event may be a replayed, older one: the store has the last word.
+      this.refreshRunsSoon();
     }
+  }
+
+  /** refreshRuns, one at a time; asked while one is in flight, once more after it, so the last fetch always
+   * starts after the last status event (a fetch that started before an event may answer with older rows). */
+  refreshRunsSoon() {
+    if (this.refreshing) {
+      this.refreshAgain = true;
+      return;
+    }
+    this.refreshing = this.refreshRuns()
+      .catch(() => {}) // the next event or reconnect tries again
+      .finally(() => {
+        this.refreshing = null;
+        if (this.refreshAgain && !this.destroyed) {
+          this.refreshAgain = false;
+          this.refreshRunsSoon();
+        }
+      });
   }
 
   async refreshRuns() {

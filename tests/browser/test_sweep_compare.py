@@ -12,7 +12,7 @@ import pytest
 from playwright.sync_api import Page, expect
 
 from tests.browser.conftest import LiveServer
-from tests.service_fixtures import TINY_CONFIG
+from tests.service_fixtures import TINY_CONFIG, wait_until
 
 pytestmark = pytest.mark.browser
 
@@ -72,4 +72,54 @@ def test_compare_opens_a_sweep_grouped_by_its_axes_and_cancels_one(
     statuses = [run["status"] for run in server.get_json(f"/api/runs?sweep={long['id']}")["data"]]
     assert statuses == ["cancelled"] * 3
 
+    assert console.errors == [], console.errors
+
+
+def test_runs_that_end_while_the_page_loads_are_not_left_showing_their_older_state(
+    make_settings: Callable[..., Any], make_live_server: Callable[..., Any], make_page, console
+) -> None:
+    """Short runs can start and finish while the compare page loads: the page is given their rows from before,
+    and the status events that come meanwhile must still reach it (they did not: a sweep of fast runs stayed at
+    "running 2" for good).
+
+    One worker slot, taken by a long run, keeps the sweep queued until the page has asked for its rows; the
+    answer is held until the sweep has trained, then given as it was when asked.
+    """
+    with make_live_server(make_settings(max_workers=1)) as server:
+        blocker = server.post_json(
+            "/api/runs",
+            {
+                "env": "CartPole-v1",
+                "method": "ppo",
+                "total_steps": 1_000_000,
+                "config": TINY_CONFIG,
+            },
+        )
+        sweep = post_sweep(
+            server, name="quick", method="ppo", total_steps=256, grid={"seed": [1, 2]}
+        )
+        served: list[str] = []
+
+        def answer_once_the_sweep_trained(route: Any) -> None:
+            response = route.fetch()
+            served.extend(run["status"] for run in response.json()["data"])
+            server.post_json(f"/api/runs/{blocker['id']}/cancel", {})
+            wait_until(
+                lambda: all(
+                    run["status"] == "finished"
+                    for run in server.get_json(f"/api/runs?sweep={sweep['id']}")["data"]
+                ),
+                timeout=TRAIN_TIMEOUT_MS / 1000,
+                interval=0.2,
+            )
+            route.fulfill(response=response)
+
+        page = make_page()
+        page.route(re.compile(r"/api/runs\?sweep="), answer_once_the_sweep_trained)
+        page.goto(server.url + f"/#/compare?sweep={sweep['id']}", timeout=TRAIN_TIMEOUT_MS)
+        expect(page.locator(".sweep-status")).to_have_text(
+            re.compile(r"^\s*finished 2\s*$"), timeout=TRAIN_TIMEOUT_MS
+        )
+        assert served == ["queued", "queued"], served  # the page was given the rows from before
+        page.close()
     assert console.errors == [], console.errors
