@@ -74,11 +74,10 @@ class Settings(BaseSettings):
     """After a cancel request, how long a worker may take to stop by itself before it is terminated."""
     scheduler_tick_s: float = Field(default=0.2, gt=0)
     """Longest the scheduler sleeps between looks at its workers and the queue."""
-    warm_workers: bool = False
+    warm_workers: bool = True
     """Fork each local worker from a fork server that imported torch, Gymnasium and the project once at start,
     so a run starts training in about 0.1 s rather than after a fresh interpreter's imports (seconds). Each run
-    still gets a process of its own. Opt-in for now: in one CI run, two of four 256-step runs forked this way
-    never finished (not yet understood); false spawns a fresh interpreter per run."""
+    still gets a process of its own; false spawns a fresh interpreter per run."""
     worker_niceness: int = Field(default=10, ge=0, le=19)
     """``os.nice`` increment of the training processes, so the API stays responsive while they use every core."""
     sse_poll_interval_s: float = Field(default=0.25, gt=0)

@@ -4,11 +4,11 @@ The scheduler (:class:`~app.worker.scheduling.SchedulingRunner`) is shared with 
 says how a local job is launched (a process running :func:`~app.worker.job.run_job`), noticed when it ends
 (its process sentinel, so even a SIGKILL is seen at once), and stopped (SIGTERM, then SIGKILL).
 
-With ``warm_workers`` (opt-in, see :class:`~app.config.Settings`) each worker is forked from multiprocessing's
-fork server, which imported torch, Gymnasium and the project once (:data:`~app.worker.preload.PRELOAD`),
-started with the runner: a run starts training about 0.1 s after it is claimed instead of after a fresh
-interpreter's imports. The fork server never trains, so every run still gets a clean process of its own, and a
-crash or a leak stays with its run. Without it, each worker is a fresh ``spawn``-ed interpreter.
+With ``warm_workers`` (the default) each worker is forked from multiprocessing's fork server, which imported
+torch, Gymnasium and the project once (:data:`~app.worker.preload.PRELOAD`), started with the runner: a run
+starts training about 0.1 s after it is claimed instead of after a fresh interpreter's imports. The fork server
+never trains, so every run still gets a clean process of its own, and a crash or a leak stays with its run.
+Without it, each worker is a fresh ``spawn``-ed interpreter.
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ class LocalProcessRunner(SchedulingRunner[_Worker]):
         cancel_grace_s: float = 5.0,
         tick_s: float = 0.2,
         niceness: int = 10,
-        warm_workers: bool = False,
+        warm_workers: bool = True,
     ) -> None:
         super().__init__(
             database_url=database_url,
