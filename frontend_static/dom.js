@@ -58,6 +58,34 @@ export function debounce(fn, ms) {
   return debounced;
 }
 
+/**
+ * `fn` (async) one call at a time: a call while one is in flight makes one more run after it, however many
+ * came. A refetch asked for after an event thus always starts after that event, and an older answer arriving
+ * late never has the last word. Returns the promise of the run in flight (or of the one queued after it).
+ */
+export function latestOnly(fn) {
+  let running = null;
+  let queued = null;
+  const run = () => {
+    running = Promise.resolve()
+      .then(fn)
+      .finally(() => {
+        running = null;
+      });
+    return running;
+  };
+  return () => {
+    if (!running) return run();
+    if (!queued) {
+      queued = running.catch(() => {}).then(() => {
+        queued = null;
+        return run();
+      });
+    }
+    return queued;
+  };
+}
+
 /** A labelled form field: `<div class="field"><label for>Label</label>control<p hint/></div>`. */
 export function field(label, control, { hint, className = "" } = {}) {
   if (!control.id) control.id = uid("field");

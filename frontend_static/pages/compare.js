@@ -6,7 +6,7 @@ import { cancelSweep, getHelperWeights, getRun, getRunMetrics, getSweep, listRun
 import { getDefaultsByMethod } from "../catalog.js";
 import { LineChart, legendSwatch, scheduleRedraw, smoothingSlider } from "../charts.js";
 import { compareChartData, groupColor } from "../chartSpecs.js";
-import { field, h, setChildren } from "../dom.js";
+import { field, h, latestOnly, setChildren } from "../dom.js";
 import { events } from "../events.js";
 import { formatValue, formatWeight } from "../format.js";
 import {
@@ -136,8 +136,8 @@ class ComparePage {
     this.series = new Map(); // run id -> {steps, values}
     this.loaded = false;
     this.buffer = []; // events that arrive while the page loads, replayed once it has
-    this.refreshing = null; // the runs' refetch in flight
-    this.refreshAgain = false;
+    // The runs refetched one fetch at a time, the last after the last status event (see latestOnly).
+    this.refreshRunsSoon = latestOnly(() => this.refreshRuns().catch(() => {})); // the next event tries again
     this.destroyed = false;
     this.scheduleRedraw = scheduleRedraw(() => this.redraw());
     this.verdicts = new Map(); // run id -> {byHelper: Map(name -> verdict), bands}
@@ -401,24 +401,6 @@ class ComparePage {
       // The event may be a replayed, older one: the store has the last word.
       this.refreshRunsSoon();
     }
-  }
-
-  /** refreshRuns, one at a time; asked while one is in flight, once more after it, so the last fetch always
-   * starts after the last status event (a fetch that started before an event may answer with older rows). */
-  refreshRunsSoon() {
-    if (this.refreshing) {
-      this.refreshAgain = true;
-      return;
-    }
-    this.refreshing = this.refreshRuns()
-      .catch(() => {}) // the next event or reconnect tries again
-      .finally(() => {
-        this.refreshing = null;
-        if (this.refreshAgain && !this.destroyed) {
-          this.refreshAgain = false;
-          this.refreshRunsSoon();
-        }
-      });
   }
 
   async refreshRuns() {

@@ -3,7 +3,7 @@
 
 import { ApiError, listRuns, updateRun } from "../api.js";
 import { getEnvs, getMethods } from "../catalog.js";
-import { debounce, field, h, setChildren } from "../dom.js";
+import { debounce, field, h, latestOnly, setChildren } from "../dom.js";
 import { events } from "../events.js";
 import { formatRelativeTime, formatSteps, formatValue, formatDateTime } from "../format.js";
 
@@ -78,7 +78,8 @@ class RunsPage {
     this.sortDescending = query.get("order") !== "asc";
     this.rowsById = new Map();
     this.destroyed = false;
-    this.refetchSoon = debounce(() => this.load(), 250);
+    // Debounced, then one load at a time (latestOnly): a load begun before an event never answers last.
+    this.refetchSoon = debounce(latestOnly(() => this.load()), 250);
 
     this.statusFilter = h("select", { id: "filter-status" }, h("option", { value: "" }, "All"), STATUSES.map((s) => h("option", { value: s }, s)));
     this.envFilter = h("select", { id: "filter-env" }, h("option", { value: "" }, "All"), envs.map((e) => h("option", { value: e.id }, e.id)));
