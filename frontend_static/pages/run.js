@@ -20,7 +20,7 @@ import {
 import { getDefaultsByMethod } from "../catalog.js";
 import { LineChart, scheduleRedraw, smoothingSlider } from "../charts.js";
 import { PRIMARY_RETURN, runChartData, runChartSpecs, specKeys } from "../chartSpecs.js";
-import { field, h, setChildren } from "../dom.js";
+import { field, h, latestOnly, setChildren } from "../dom.js";
 import { events } from "../events.js";
 import { formatDateTime, formatDuration, formatSteps, formatValue, formatWeight } from "../format.js";
 import { progressBar, statusBadge, verdictBadge } from "./runs.js";
@@ -58,6 +58,7 @@ class RunPage {
     this.series = new Map();
     this.loadedUpTo = -1;
     this.buffer = [];
+    this.refreshRunLatest = latestOnly(() => this.refreshRun()); // a getRun begun before an event never answers last
     this.loaded = false;
     this.charts = new Map();
     this.scheduleRedraw = scheduleRedraw(() => this.redraw());
@@ -552,7 +553,7 @@ class RunPage {
   /** Refetch the run shortly (a deletion's "deleted" event follows its status event: then nothing to fetch). */
   refreshRunSoon() {
     clearTimeout(this.refreshTimer);
-    this.refreshTimer = setTimeout(() => this.refreshRun(), 200);
+    this.refreshTimer = setTimeout(() => this.refreshRunLatest(), 200);
   }
 
   async refreshRun() {
