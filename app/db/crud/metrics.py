@@ -60,16 +60,6 @@ def metric_key_ids(
     return {name: cache[name] for name in names}
 
 
-def read_metric_keys(*, session: Session, run_id: int) -> list[str]:
-    """The metric keys a run has points for, sorted."""
-    ids = select(MetricPoint.key_id).where(MetricPoint.run_id == run_id).distinct()
-    return list(
-        session.scalars(
-            select(MetricKey.name).where(MetricKey.id.in_(ids)).order_by(MetricKey.name)
-        ).all()
-    )
-
-
 def _metric_columns(
     *, session: Session, run_id: int, keys: Sequence[str] | None, after: int | None
 ) -> dict[str, tuple[list[int], list[float]]]:
