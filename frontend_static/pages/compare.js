@@ -173,11 +173,16 @@ class ComparePage {
       this.missing = this.ids.filter((_, i) => runs[i] === null);
       return runs.filter(Boolean);
     }
-    const [sweep, { data: runs }] = await Promise.all([getSweep(this.sweepId), listRuns({ sweep: this.sweepId, limit: 1000, sort: "id" })]);
+    const [sweep, runs] = await Promise.all([getSweep(this.sweepId), this.sweepRuns()]);
     this.sweep = sweep;
     this.ids = runs.map((r) => r.id);
     this.missing = [];
     return runs;
+  }
+
+  /** The sweep's runs, in one request however many there are. */
+  async sweepRuns() {
+    return (await listRuns({ sweep: this.sweepId, limit: 1000, sort: "id" })).data;
   }
 
   async start() {
@@ -348,7 +353,7 @@ class ComparePage {
       this.cancelSweepButton.disabled = false;
       throw error;
     }
-    await this.refreshRuns();
+    await this.refreshRunsSoon();
   }
 
   syncUrl() {
@@ -404,7 +409,8 @@ class ComparePage {
   }
 
   async refreshRuns() {
-    const runs = await Promise.all(this.runs.map((r) => getRun(r.id).catch(() => r)));
+    // A sweep's runs in one request: a status event of a 100-run sweep must not cost 100 requests.
+    const runs = this.sweepId === null ? await Promise.all(this.runs.map((r) => getRun(r.id).catch(() => r))) : await this.sweepRuns();
     if (this.destroyed) return;
     this.runs = runs;
     this.scheduleRedraw();

@@ -101,6 +101,9 @@ def test_runs_that_end_while_the_page_loads_are_not_left_showing_their_older_sta
         served: list[str] = []
 
         def answer_once_the_sweep_trained(route: Any) -> None:
+            if served:  # the page's later refetches of the same list go through
+                route.continue_()
+                return
             response = route.fetch()
             served.extend(run["status"] for run in response.json()["data"])
             server.post_json(f"/api/runs/{blocker['id']}/cancel", {})
