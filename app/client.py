@@ -329,7 +329,8 @@ class Client:
         """Follow the run's events until it ends; returns it as it ended.
 
         ``on_event(event)``, when given, sees every event on the way (``metrics`` events carry the
-        iteration's values). Raises TimeoutError when ``timeout`` seconds pass first.
+        iteration's values and episodes; those with no values carry episodes that ended while the
+        iteration still collected). Raises TimeoutError when ``timeout`` seconds pass first.
         """
         deadline = None if timeout is None else time.monotonic() + timeout
         with _EventStream(self, f"/api/runs/{run_id}/events", None, deadline, False) as stream:

@@ -41,17 +41,18 @@ def finite_values(values: Mapping[str, float]) -> dict[str, float]:
 
 
 def summary_after_metrics(
-    summary: Mapping[str, Any], events: Sequence[core.Metrics]
+    summary: Mapping[str, Any], events: Sequence[core.Metrics | core.EpisodesEnded]
 ) -> dict[str, Any]:
     """The summary after ``events`` (in order); ``summary`` itself is left as it is.
 
     Non-finite values are ignored. An empty batch changes nothing; any other sets ``episodes``, even to 0.
+    An EpisodesEnded event adds its episodes only.
     A helper's non-finite count is truncated to an integer as each event's count is added.
     """
     updated = dict(summary)
     nonfinite = dict(updated.get("helper_nonfinite", {}))
     for event in events:
-        values = finite_values(event.values)
+        values = finite_values(event.values) if isinstance(event, core.Metrics) else {}
         updated["episodes"] = int(updated.get("episodes", 0)) + len(event.episodes)
         for key, field in LATEST_VALUE_KEYS.items():
             if key in values:

@@ -7,7 +7,8 @@ that imported torch and the project at start), side by side in one run.
 Each mode gets its own ``rewardlab serve`` (SQLite in a temporary folder, no viewer, one worker slot,
 worker niceness 0). After the service answers, the benchmark waits ``--settle`` seconds, as a person opening
 the page would, then per round posts a run, polls ``GET /api/runs/{id}`` and ``GET /api/runs/{id}/metrics``
-every 10 ms, cancels the run once its first point is in and waits for the run to end before the next round.
+every 10 ms, cancels the run once its first iteration's values are in (the first point, an episode's
+return, comes before) and waits for the run to end before the next round.
 The service is service_overhead.py's ``Service``. Target (issue 17): the first metric within 1 s of Start for
 CartPole.
 """
@@ -23,35 +24,24 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import httpx
-from service_overhead import Service  # this folder is on sys.path when a benchmark runs as a script
+from service_overhead import (  # this folder is on sys.path when a benchmark runs as a script
+    Service,
+    child_pids,
+    rss_mib,
+)
 
 POLL_S = 0.01
-
-
-def _rss_mib(pid: int) -> float:
-    """Resident memory of ``pid`` in MiB (Linux: /proc/PID/status)."""
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
-
-
-def _children(pid: int) -> list[int]:
-    """The direct children of ``pid`` (Linux: /proc/PID/task/*/children)."""
-    found = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        with contextlib.suppress(OSError):
-            found += [int(c) for c in (task / "children").read_text().split()]
-    return found
 
 
 def _memory(service_pid: int) -> str:
     """``service 180 MiB; children 412, 35 MiB``: what the service and its processes hold now."""
     children = []
-    for pid in _children(service_pid):
+    for pid in child_pids(service_pid):
         with contextlib.suppress(OSError):
-            children.append(f"{_rss_mib(pid):.0f}")
-    return f"service {_rss_mib(service_pid):.0f} MiB; its processes {', '.join(children) or 'none'} MiB"
+            children.append(f"{rss_mib(pid):.0f}")
+    return (
+        f"service {rss_mib(service_pid):.0f} MiB; its processes {', '.join(children) or 'none'} MiB"
+    )
 
 
 @contextlib.contextmanager
@@ -77,13 +67,14 @@ def _service(folder: Path, *, warm: bool) -> Iterator[tuple[httpx.Client, int]]:
 
 def _one_round(
     client: httpx.Client, body: dict[str, object], memory: Callable[[], str]
-) -> tuple[float, float]:
-    """Seconds from the POST to ``running`` and to the first stored metric point (and the memory then)."""
+) -> tuple[float, float, float]:
+    """Seconds from the POST to ``running``, to the first stored point (an episode's return, reported as
+    it ends) and to the first iteration's values (``train/value_loss``), and the memory at the first point."""
     start = time.perf_counter()
     response = client.post("/api/runs", json=body)
     response.raise_for_status()
     run_id = response.json()["id"]
-    running_at = None
+    running_at = first_metric_at = None
     while True:
         now = time.perf_counter()
         if running_at is None:
@@ -93,12 +84,15 @@ def _one_round(
             if status in ("failed", "cancelled", "finished"):
                 raise RuntimeError(f"run {run_id} ended as {status} before its first metric")
         points = client.get(f"/api/runs/{run_id}/metrics")
-        if points.status_code == 200 and any(s["steps"] for s in points.json()["series"].values()):
+        series = points.json()["series"] if points.status_code == 200 else {}
+        if first_metric_at is None and any(s["steps"] for s in series.values()):
             first_metric_at = time.perf_counter()
             print(f"  at the first metric: {memory()}")
+        if "train/value_loss" in series:
+            first_iteration_at = time.perf_counter()
             break
         if now - start > 120:
-            raise RuntimeError(f"run {run_id} had no metric within 120 s")
+            raise RuntimeError(f"run {run_id} had no iteration within 120 s")
         time.sleep(POLL_S)
     client.post(f"/api/runs/{run_id}/cancel")
     deadline = time.monotonic() + 60
@@ -107,7 +101,8 @@ def _one_round(
             raise RuntimeError(f"run {run_id} did not stop after its cancel")
         time.sleep(0.1)
     assert running_at is not None
-    return running_at - start, first_metric_at - start
+    assert first_metric_at is not None
+    return running_at - start, first_metric_at - start, first_iteration_at - start
 
 
 def main() -> None:
@@ -147,10 +142,12 @@ def main() -> None:
                 time.sleep(1.0)
         running = statistics.median(r[0] for r in rounds)
         first = statistics.median(r[1] for r in rounds)
+        iteration = statistics.median(r[2] for r in rounds)
         results[mode] = first
         print(
             f"{mode}: POST -> running {running * 1000:.0f} ms, POST -> first metric {first:.2f} s "
-            f"(median; rounds {', '.join(f'{r[1]:.2f}' for r in rounds)})"
+            f"(median; rounds {', '.join(f'{r[1]:.2f}' for r in rounds)}), POST -> first iteration's "
+            f"values {iteration:.2f} s"
         )
     print(f"cold / warm first metric: {results['cold'] / results['warm']:.2f}x")
 

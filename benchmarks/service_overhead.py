@@ -196,6 +196,23 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
+def rss_mib(pid: int) -> float:
+    """Resident memory of ``pid`` in MiB (Linux: /proc/PID/status)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def child_pids(pid: int) -> list[int]:
+    """The direct children of ``pid`` (Linux: /proc/PID/task/*/children)."""
+    found = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        with contextlib.suppress(OSError):
+            found += [int(c) for c in (task / "children").read_text().split()]
+    return found
+
+
 class Service:
     """``rewardlab serve`` in a subprocess, on a free loopback port (so the load generator has its own GIL)."""
 

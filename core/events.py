@@ -105,8 +105,24 @@ class Metrics:
     values: Mapping[str, float]
     """Keys from METRIC_KEYS (and per-helper keys); plain floats."""
     episodes: tuple[Episode, ...] = ()
-    """Every episode that ended during the iteration, at full resolution."""
+    """The episodes that ended during the iteration, at full resolution: all of them, less those an
+    :class:`EpisodesEnded` event already carried (so each episode is in exactly one event). The
+    ``rollout/`` values are over all of the iteration's episodes either way."""
     kind: str = field(default="metrics", init=False)
+
+
+@dataclass(frozen=True, kw_only=True)
+class EpisodesEnded:
+    """Episodes that ended while an iteration was still collecting its batch, reported before the iteration's
+    Metrics event (only when ``train`` is asked to, with ``episode_report_interval_s``): a dashboard then
+    shows a run's first returns within milliseconds of its start instead of after a whole PPO iteration."""
+
+    iteration: int
+    """The iteration collecting when the episodes ended (its Metrics event comes later)."""
+    env_steps: int
+    """Total env steps of the run when the event was yielded (that of its last episode)."""
+    episodes: tuple[Episode, ...]
+    kind: str = field(default="episodes", init=False)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -127,4 +143,4 @@ class RunFinished:
     kind: str = field(default="finished", init=False)
 
 
-Event = Metrics | CheckpointSaved | RunFinished
+Event = Metrics | EpisodesEnded | CheckpointSaved | RunFinished

@@ -16,7 +16,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from core.events import Episode, Event, Metrics, RunFinished
+from core.events import Episode, EpisodesEnded, Event, Metrics, RunFinished
 
 SB3_KEYS: Mapping[str, tuple[str, float]] = {
     "rollout/episode_return": ("rollout/ep_rew_mean", 1.0),
@@ -53,6 +53,8 @@ class TensorBoardWriter:
     def write(self, event: Event) -> None:
         if isinstance(event, Metrics):
             self.write_scalars(event.env_steps, event.values)
+            self.write_episodes(event.episodes)
+        elif isinstance(event, EpisodesEnded):
             self.write_episodes(event.episodes)
         elif isinstance(event, RunFinished):
             self._writer.flush()

@@ -12,13 +12,17 @@ from core.rl.trainer import train_with_transform
 
 
 def train(
-    config: TrainConfig, resume_from: str | Path | None = None
+    config: TrainConfig,
+    resume_from: str | Path | None = None,
+    *,
+    episode_report_interval_s: float | None = None,
 ) -> Generator[Event, None, None]:
     """Train ``config.method`` on ``config.env_id``; yields Metrics per iteration, CheckpointSaved, RunFinished.
 
     Closing the generator (``events.close()``) stops training at the next event and releases the envs.
     ``resume_from``, a checkpoint this run saved, continues the run from there (the next event is the
-    checkpoint's next iteration; see ``train_with_transform``).
+    checkpoint's next iteration; see ``train_with_transform``). ``episode_report_interval_s`` (seconds)
+    also yields episodes as they end, in EpisodesEnded events, rather than only with their iteration.
 
     Raises:
         ValueError: unknown method, or a method_config of the wrong type.
@@ -34,5 +38,8 @@ def train(
             f"got {type(method_config).__name__}"
         )
     return train_with_transform(
-        config, lambda context: method.make_transform(context, method_config), resume_from
+        config,
+        lambda context: method.make_transform(context, method_config),
+        resume_from,
+        episode_report_interval_s=episode_report_interval_s,
     )

@@ -20,6 +20,11 @@ from app.db.crud.runs import transition_run
 
 logger = logging.getLogger(__name__)
 
+EPISODE_REPORT_INTERVAL_S = 0.5
+"""How often a recorded run reports episodes while it collects (core's EpisodesEnded): its first return is
+on the dashboard within milliseconds of its start, not after its first PPO iteration; at the recorder's
+flush interval, so it adds no transactions."""
+
 
 class RunRecorder:
     """Records a run's events, one transaction per event (so a crash loses at most the event in flight)."""
@@ -38,14 +43,16 @@ class RunRecorder:
         """Store ``events`` in order, in one transaction; True when training should stop (see ``record``)."""
         try:
             with Session(self.engine) as session, session.begin():
-                metrics: list[core.Metrics] = []
+                metrics: list[core.Metrics | core.EpisodesEnded] = []
                 # Read in the same transaction as the writes, under the write lock: still true at its end.
                 stop: bool | None = None
                 for event in [*events, None]:
-                    if isinstance(event, core.Metrics):
+                    if isinstance(event, core.Metrics | core.EpisodesEnded):
                         metrics.append(event)
                         continue
-                    if metrics:  # a run of Metrics events: recorded together, in order
+                    if (
+                        metrics
+                    ):  # a run of Metrics and EpisodesEnded events: recorded together, in order
                         self._summary, stop = record_metrics_many(
                             session=session,
                             run_id=self.run_id,
@@ -113,7 +120,7 @@ class BatchingRecorder:
         if (
             self._last_flush is None
             or now - self._last_flush >= self.flush_interval_s
-            or not isinstance(event, core.Metrics)
+            or not isinstance(event, core.Metrics | core.EpisodesEnded)
         ):
             return self.flush()
         return False
@@ -193,7 +200,9 @@ def train_and_record(
     """
     recorder = RunRecorder(engine=engine, run_id=run_id)
     batches = BatchingRecorder(recorder)
-    events = core.train(config, resume_from=resume_from)
+    events = core.train(
+        config, resume_from=resume_from, episode_report_interval_s=EPISODE_REPORT_INTERVAL_S
+    )
     try:
         for event in events:
             if on_event is not None:

@@ -9,7 +9,7 @@ avoids by construction.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Generator, Sequence
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -206,8 +206,19 @@ class ExperienceCollector:
         self.episode_lengths = np.zeros(envs.num_envs, dtype=np.int64)
         self.env_steps = 0
 
-    def collect(self, policy: NumpyPolicy, num_steps: int) -> tuple[ExperienceBatch, list[Episode]]:
-        """Run ``num_steps`` steps in every env; returns the batch and the episodes that ended."""
+    def collect(
+        self,
+        policy: NumpyPolicy,
+        num_steps: int,
+        report_due: Callable[[], bool] | None = None,
+    ) -> Generator[list[Episode], None, tuple[ExperienceBatch, list[Episode]]]:
+        """Run ``num_steps`` steps in every env; returns (as the generator's value) the batch and the episodes
+        that ended.
+
+        After a step where episodes ended, when ``report_due()`` says so, yields the episodes that ended
+        since the last yield (they are also in the returned list). Without ``report_due`` it yields nothing:
+        drive it with ``yield from``.
+        """
         envs, n = self.envs, self.envs.num_envs
         obs_dim = self.obs_raw.shape[1]
         action_dim = 1 if envs.discrete else envs.single_action_space.shape[0]  # type: ignore[index]  # a Box space: shape is a tuple
@@ -227,6 +238,7 @@ class ExperienceCollector:
         episode_ended = np.empty((num_steps, n), dtype=bool)
         episode_step = np.empty((num_steps, n), dtype=np.int64)
         episodes: list[Episode] = []
+        reported = 0
         low, high = envs._low, envs._high
         for t in range(num_steps):
             self.normalizer.update(self.obs_raw)
@@ -260,6 +272,9 @@ class ExperienceCollector:
             if t > 0:
                 carried = ~episode_ended[t - 1]
                 next_obs[t - 1][carried] = obs_t[carried]
+            if len(episodes) > reported and report_due is not None and report_due():
+                yield episodes[reported:]
+                reported = len(episodes)
         last = ~episode_ended[-1]
         next_obs[-1][last] = self.normalizer.normalize(self.obs_raw)[last]
         batch = ExperienceBatch(

@@ -23,6 +23,8 @@ from core.envs.variables import EnvDescription
 from core.events import (
     HELPER_NONFINITE_KEY,
     CheckpointSaved,
+    Episode,
+    EpisodesEnded,
     Event,
     Metrics,
     RunFinished,
@@ -32,7 +34,7 @@ from core.provenance import run_provenance, write_run_config
 from core.rewards.expression import HelperInputs, HelperReward, compile_helper_reward
 from core.rl.checkpoint import load_training_state, save_checkpoint
 from core.rl.experience import ExperienceBatch, ExperienceCollector, make_lockstep_envs
-from core.rl.networks import ActorCritic
+from core.rl.networks import ActorCritic, NumpyPolicy
 from core.rl.normalization import ObservationNormalizer, ReturnScaler
 from core.rl.ppo import PPOBatch, ppo_update
 from core.rl.returns import gae_advantages
@@ -71,16 +73,61 @@ def num_iterations(config: TrainConfig) -> int:
     return ppo_iterations(config.total_steps, config.ppo.batch_size)
 
 
+class EpisodeReportClock:
+    """When collection reports its ended episodes early: at the run's first, then at most every ``interval_s``."""
+
+    def __init__(self, interval_s: float) -> None:
+        self.interval_s = interval_s
+        self._last: float | None = None
+
+    def __call__(self) -> bool:
+        now = time.monotonic()
+        if self._last is not None and now - self._last < self.interval_s:
+            return False
+        self._last = now
+        return True
+
+
+def collect_reporting_episodes(
+    collector: ExperienceCollector,
+    policy: NumpyPolicy,
+    num_steps: int,
+    iteration: int,
+    report_due: Callable[[], bool] | None,
+) -> Generator[EpisodesEnded, None, tuple[ExperienceBatch, list[Episode], int]]:
+    """Collect one batch, yielding EpisodesEnded events as ``report_due`` allows; returns the batch, every
+    episode that ended and how many of them (the first ones) were already yielded."""
+    collection = collector.collect(policy, num_steps, report_due)
+    reported = 0
+    while True:
+        try:
+            early = next(collection)
+        except StopIteration as done:
+            experience, episodes = done.value
+            return experience, episodes, reported
+        reported += len(early)
+        yield EpisodesEnded(
+            iteration=iteration, env_steps=collector.env_steps, episodes=tuple(early)
+        )
+
+
 def train_with_transform(
     config: TrainConfig,
     make_transform: TransformFactory,
     resume_from: str | Path | None = None,
+    *,
+    episode_report_interval_s: float | None = None,
 ) -> Generator[Event, None, None]:
     """Train PPO on the rewards ``make_transform`` decides, yielding an event after every iteration.
 
     ``resume_from`` (a checkpoint of this run) continues the run after the checkpoint's iteration with
     every learner state restored; the envs start fresh episodes (their simulator state is not saved), and
     the first Metrics event is the checkpoint's next iteration.
+
+    ``episode_report_interval_s``: None yields each episode with its iteration's Metrics event; a number
+    also yields the episodes that end during collection as EpisodesEnded events, the run's first at once
+    and then at most every that many seconds (the Metrics event then carries only the rest). Training is
+    the same either way.
     """
     ppo = config.ppo
     resumed = None if resume_from is None else load_training_state(resume_from, config)
@@ -148,13 +195,20 @@ def train_with_transform(
         next_checkpoint = next_checkpoint_step(config, collector.env_steps)
         start = time.perf_counter() - elapsed_before
         steps_at_start, clock_at_start = collector.env_steps, time.perf_counter()
+        report_due = (
+            None
+            if episode_report_interval_s is None
+            else EpisodeReportClock(episode_report_interval_s)
+        )
 
         for iteration in range(first_iteration, iterations + 1):
             # 1. Collect experience with the current policy (a numpy copy, for speed).
             lr = ppo.learning_rate * (1.0 - (iteration - 1) / iterations if ppo.anneal_lr else 1.0)
             for group in optimizer.param_groups:
                 group["lr"] = lr
-            experience, episodes = collector.collect(agent.numpy_policy(), ppo.num_steps)
+            experience, episodes, reported = yield from collect_reporting_episodes(
+                collector, agent.numpy_policy(), ppo.num_steps, iteration, report_due
+            )
             batch, helper_stats = shaping_batch(
                 experience, agent, helpers, helper_names, helper_rng, env_description, device
             )
@@ -241,7 +295,7 @@ def train_with_transform(
                 iteration=iteration,
                 env_steps=collector.env_steps,
                 values={k: v for k, v in values.items() if math.isfinite(v)},
-                episodes=tuple(episodes),
+                episodes=tuple(episodes[reported:]),
             )
             last = iteration == iterations
             if config.run_dir is not None and (collector.env_steps >= next_checkpoint or last):

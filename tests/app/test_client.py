@@ -65,7 +65,13 @@ def test_the_event_stream_replays_every_stored_event_in_order(trained):
     statuses = [e.data["status"] for e in replayed if e.kind == "status"]
     assert statuses[0] == "queued" and statuses[-1] == "finished" and "running" in statuses
     metrics = [e for e in replayed if e.kind == "metrics"]
-    assert [e.data["env_steps"] for e in metrics] == [64, 128, 192, 256]
+    iterations = [e for e in metrics if e.data["values"]]
+    assert [e.data["env_steps"] for e in iterations] == [64, 128, 192, 256]
+    # Episodes that ended while an iteration collected come before it, with no values; the first is the
+    # run's first metrics event.
+    early = [e for e in metrics if not e.data["values"]]
+    assert early and metrics[0] is early[0] and all(e.data["episodes"] for e in early)
+    assert all(e.data["iteration"] == 0 for e in early if e.data["env_steps"] < 64)
 
 
 def test_metrics_come_as_numpy_arrays_matching_the_json(trained):

@@ -7,6 +7,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 import core
+from app.db.crud.metrics import read_metric_series
 from app.db.crud.queue import claim_run, request_cancel
 from app.db.crud.runs import read_run
 from app.db.engine import make_engine
@@ -94,3 +95,45 @@ def test_a_cancel_is_seen_whatever_the_group_ends_with(recorder, tmp_path):
     assert recorder.record_many([metrics(2), checkpoint]) is True
     assert recorder.record_many([checkpoint]) is True
     assert recorder.record_many([metrics(3)]) is True
+
+
+def episode(env_steps: int, episode_return: float) -> core.Episode:
+    return core.Episode(env_steps=env_steps, episode_return=episode_return, length=env_steps)
+
+
+def test_episodes_reported_early_are_stored_numbered_and_streamed_before_their_iteration(recorder):
+    batches = BatchingRecorder(recorder, flush_interval_s=3600)
+    early = core.EpisodesEnded(iteration=1, env_steps=20, episodes=(episode(20, 20.0),))
+    assert batches.submit(early) is False  # the run's first event: written at once
+    with Session(recorder.engine) as session:
+        run = read_run(session=session, run_id=recorder.run_id)
+        assert run is not None and (run.env_steps, run.iteration) == (20, 0)
+        assert run.summary["episodes"] == 1 and "latest_return" not in run.summary
+    batches.submit(core.EpisodesEnded(iteration=1, env_steps=41, episodes=(episode(41, 21.0),)))
+    batches.submit(
+        core.Metrics(
+            iteration=1,
+            env_steps=64,
+            values={"rollout/episode_return": 21.0},
+            episodes=(episode(60, 19.0),),
+        )
+    )
+    batches.submit(core.RunFinished(env_steps=64, summary={}))
+    with Session(recorder.engine) as session:
+        payloads = session.scalars(
+            select(RunEvent.payload)
+            .where(RunEvent.run_id == recorder.run_id, RunEvent.kind == "metrics")
+            .order_by(RunEvent.id)
+        ).all()
+        run = read_run(session=session, run_id=recorder.run_id)
+        series = read_metric_series(
+            session=session, run_id=recorder.run_id, keys=["episode/return"]
+        )["episode/return"]
+    assert [(p["iteration"], p["env_steps"], p["values"]) for p in payloads] == [
+        (0, 20, {}),
+        (0, 41, {}),
+        (1, 64, {"rollout/episode_return": 21.0}),
+    ]
+    assert [[e["return"] for e in p["episodes"]] for p in payloads] == [[20.0], [21.0], [19.0]]
+    assert series == ([20, 41, 60], [20.0, 21.0, 19.0])  # each episode once, in order
+    assert run is not None and run.iteration == 1 and run.summary["episodes"] == 3

@@ -70,3 +70,21 @@ def test_export_asks_what_to_export(trained, capsys):
     with pytest.raises(SystemExit):
         main(["export", "1", "--db", str(db)])
     assert "--out DIR (the reward bundle), --tensorboard DIR, or both" in capsys.readouterr().err
+
+
+def test_episodes_reported_early_are_written_like_those_of_their_iteration(
+    tmp_path, make_tiny_config
+):
+    """core.train with early episode reports, into core's writer, read back by TensorBoard's own reader:
+    every episode once, as a run without early reports writes them."""
+    import core
+
+    config = make_tiny_config(total_steps=256)
+    for name, interval in (("plain", None), ("early", 0.0)):
+        writer = core.TensorBoardWriter(tmp_path / name)
+        for event in core.train(config, episode_report_interval_s=interval):
+            writer.write(event)
+        writer.close()
+    plain, early = scalars(tmp_path / "plain"), scalars(tmp_path / "early")
+    assert plain["episode/return"] and early["episode/return"] == plain["episode/return"]
+    assert early["episode/length"] == plain["episode/length"]

@@ -6,7 +6,9 @@ processes, so a stream polls the store (every ``sse_poll_interval_s``) rather th
 FastAPI's SSE support sends a keep-alive comment when a stream has been quiet for 15 s.
 
 Event names: ``status`` ``{"run_id", "status", "error", "env_steps"}``, ``metrics`` ``{"run_id",
-"iteration", "env_steps", "values": {key: value}, "episodes": [{"env_steps", "return", "length"}]}``,
+"iteration", "env_steps", "values": {key: value}, "episodes": [{"env_steps", "return", "length"}]}`` (episodes
+that ended while an iteration was still collecting come early, with no values and the last finished
+iteration),
 ``checkpoint`` ``{"run_id", "env_steps", "path"}``, ``resumed`` ``{"run_id", "from_step", "resumes"}`` (the
 run was queued again to continue from its checkpoint at ``from_step``: points after it were dropped), ``worker`` ``{"run_id", "worker_pid"}`` (a worker
 process started), ``cancel_requested`` ``{"run_id"}``, ``updated`` ``{"run_id", "tags", "notes"}`` and

@@ -47,11 +47,13 @@ def record_metrics_many(
     *,
     session: Session,
     run_id: int,
-    events: Sequence[core.Metrics],
+    events: Sequence[core.Metrics | core.EpisodesEnded],
     key_ids: dict[str, int] | None = None,
     summary: Mapping[str, Any] | None = None,
 ) -> tuple[dict[str, Any], bool]:
-    """Store Metrics events, in order: their points, episodes and stream events, and the run row's progress.
+    """Store Metrics and EpisodesEnded events, in order: their points, episodes and stream events, and the run
+    row's progress. An EpisodesEnded event streams as a ``metrics`` event with no values, whose iteration is
+    the last one finished (pages draw its episodes as they draw those of a Metrics event).
 
     This runs on the training path, so it is lean: Core statements, one insert of the points, one of the
     episodes and one of the stream events however many events there are (a worker groups the events of half
@@ -74,8 +76,12 @@ def record_metrics_many(
     next_episode = (
         int(summary.get("episodes", 0)) + 1
     )  # episode_points numbers a run's episodes from 1
+    iteration = None
     for event in events:
-        values = finite_values(event.values)
+        if isinstance(event, core.Metrics):
+            values, iteration = finite_values(event.values), event.iteration
+        else:
+            values, iteration = {}, event.iteration - 1
         if values:
             ids = metric_key_ids(session=session, names=list(values), cache=key_ids)
             point_rows += [
@@ -100,7 +106,7 @@ def record_metrics_many(
                 "created_at": now,
                 "payload": {
                     "run_id": run_id,
-                    "iteration": event.iteration,
+                    "iteration": iteration,
                     "env_steps": event.env_steps,
                     "values": values,
                     "episodes": [
@@ -116,7 +122,7 @@ def record_metrics_many(
         .where(RUNS.c.id == run_id)
         .values(
             env_steps=events[-1].env_steps,
-            iteration=events[-1].iteration,
+            iteration=iteration,
             summary=new_summary,
             heartbeat_at=now,
         )
