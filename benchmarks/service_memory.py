@@ -83,7 +83,7 @@ def _sweep(client: httpx.Client, service_pid: int, runs: int, steps: int) -> Non
             "env": "CartPole-v1",
             "method": "ppo",
             "total_steps": steps,
-            "config": {"num_steps": 64, "num_minibatches": 2, "update_epochs": 2},
+            "config": {"num_steps": 64, "num_minibatches": 2, "num_epochs": 2},
             # An axis takes at most 64 values: seeds times two learning rates.
             "grid": {"seed": list(range(1, runs // 2 + 1)), "learning_rate": [3e-4, 2.5e-4]},
         },
