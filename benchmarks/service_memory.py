@@ -8,8 +8,8 @@ defaults) serves both parts:
 
 1. a PPO run on Hopper-v5 trains for ``--hopper-seconds``; the service's RSS and each of its processes'
    (the fork server, the worker) are sampled every second, then the run is cancelled;
-2. a sweep of ``--runs`` (even) CartPole PPO runs (seeds 1..N/2 times two learning rates, ``--steps`` steps
-   each) is posted; while it trains,
+2. a sweep of ``--runs`` CartPole PPO runs (seeds times ceil(N/64) learning rates, ``--steps`` steps each)
+   is posted; while it trains,
    a client lists the sweep's runs and reads one run's metrics every half second, as an open compare page
    would, and the service's RSS is printed after every tenth finished run. The verdict is the growth from the
    tenth finished run to the last (the first runs warm caches and the allocator up) and the least-squares
@@ -76,6 +76,8 @@ def _slope_kib_per_run(points: list[tuple[int, float]]) -> float:
 
 
 def _sweep(client: httpx.Client, service_pid: int, runs: int, steps: int) -> None:
+    rates = -(-runs // 64)  # an axis takes at most 64 values: seeds times a few learning rates
+    learning_rates = [3e-4 * (1 - 0.05 * i) for i in range(rates)]
     created = client.post(
         "/api/sweeps",
         json={
@@ -84,8 +86,7 @@ def _sweep(client: httpx.Client, service_pid: int, runs: int, steps: int) -> Non
             "method": "ppo",
             "total_steps": steps,
             "config": {"num_steps": 64, "num_minibatches": 2, "num_epochs": 2},
-            # An axis takes at most 64 values: seeds times two learning rates.
-            "grid": {"seed": list(range(1, runs // 2 + 1)), "learning_rate": [3e-4, 2.5e-4]},
+            "grid": {"seed": list(range(1, runs // rates + 1)), "learning_rate": learning_rates},
         },
     )
     if created.status_code != 201:
