@@ -86,6 +86,27 @@ export function latestOnly(fn) {
   };
 }
 
+/**
+ * A page's event handler that holds the events arriving before the page is `ready()`, then replays them in
+ * order: a fast run can start and end while the page loads, and its events must neither be lost nor drawn on
+ * a page with nothing to draw them on. Returns `{ handle(event), ready() }`; after `ready()` events pass
+ * straight through.
+ */
+export function holdUntilReady(handler) {
+  let held = [];
+  return {
+    handle(event) {
+      if (held) held.push(event);
+      else handler(event);
+    },
+    ready() {
+      const replay = held || [];
+      held = null;
+      for (const event of replay) handler(event);
+    },
+  };
+}
+
 /** A labelled form field: `<div class="field"><label for>Label</label>control<p hint/></div>`. */
 export function field(label, control, { hint, className = "" } = {}) {
   if (!control.id) control.id = uid("field");

@@ -6,7 +6,7 @@ import { cancelSweep, getHelperWeights, getRun, getRunMetrics, getSweep, listRun
 import { getDefaultsByMethod } from "../catalog.js";
 import { LineChart, legendSwatch, scheduleRedraw, smoothingSlider } from "../charts.js";
 import { compareChartData, groupColor } from "../chartSpecs.js";
-import { field, h, latestOnly, setChildren } from "../dom.js";
+import { field, h, holdUntilReady, latestOnly, setChildren } from "../dom.js";
 import { events } from "../events.js";
 import { formatValue, formatWeight } from "../format.js";
 import {
@@ -134,15 +134,15 @@ class ComparePage {
     this.showRuns = query.get("individual") !== "0";
     this.statistic = query.get("statistic") === "mean" ? "mean" : "iqm";
     this.series = new Map(); // run id -> {steps, values}
-    this.loaded = false;
-    this.buffer = []; // events that arrive while the page loads, replayed once it has
     // The runs refetched one fetch at a time, the last after the last status event (see latestOnly).
     this.refreshRunsSoon = latestOnly(() => this.refreshRuns().catch(() => {})); // the next event tries again
     this.destroyed = false;
     this.scheduleRedraw = scheduleRedraw(() => this.redraw());
     this.verdicts = new Map(); // run id -> {byHelper: Map(name -> verdict), bands}
     this.verdictTimer = null;
-    this.unsubscribe = events.subscribe((event) => this.onEvent(event));
+    // Events that arrive while the page loads are replayed once it has (see load).
+    this.liveEvents = holdUntilReady((event) => this.onEvent(event));
+    this.unsubscribe = events.subscribe((event) => this.liveEvents.handle(event));
   }
 
   /** Every run's helper verdicts (GET /api/runs/{id}/helper-weights), for the per-group verdict table. */
@@ -209,10 +209,9 @@ class ComparePage {
         : differingKeys(this.runs, this.candidateKeys, this.defaults);
     this.render();
     await Promise.all([this.loadMetric(), this.loadVerdicts()]);
-    this.loaded = true;
     // A short run can start and finish while the page loads: replay what arrived meanwhile, then refetch the
     // runs once the event stream is live, so that nothing missed before it connected stays stale.
-    for (const event of this.buffer.splice(0)) this.onEvent(event);
+    this.liveEvents.ready();
     events.whenLive().then(() => this.refreshRunsSoon());
   }
 
@@ -370,10 +369,6 @@ class ComparePage {
 
   onEvent(event) {
     if (this.destroyed) return;
-    if (!this.loaded) {
-      this.buffer.push(event);
-      return;
-    }
     if (event.kind === "reconnected") {
       this.refreshRunsSoon();
       this.loadMetric();

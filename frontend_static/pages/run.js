@@ -20,7 +20,7 @@ import {
 import { getDefaultsByMethod } from "../catalog.js";
 import { LineChart, scheduleRedraw, smoothingSlider } from "../charts.js";
 import { PRIMARY_RETURN, runChartData, runChartSpecs, specKeys } from "../chartSpecs.js";
-import { field, h, latestOnly, setChildren } from "../dom.js";
+import { field, h, holdUntilReady, latestOnly, setChildren } from "../dom.js";
 import { events } from "../events.js";
 import { formatDateTime, formatDuration, formatSteps, formatValue, formatWeight } from "../format.js";
 import { progressBar, statusBadge, verdictBadge } from "./runs.js";
@@ -57,9 +57,7 @@ class RunPage {
     this.navigate = navigate;
     this.series = new Map();
     this.loadedUpTo = -1;
-    this.buffer = [];
     this.refreshRunLatest = latestOnly(() => this.refreshRun()); // a getRun begun before an event never answers last
-    this.loaded = false;
     this.charts = new Map();
     this.scheduleRedraw = scheduleRedraw(() => this.redraw());
     this.destroyed = false;
@@ -67,7 +65,9 @@ class RunPage {
     this.verdictHosts = new Map();
     this.verdictTimer = null;
     this.verdictFetchedAt = 0;
-    this.unsubscribe = events.subscribe((event) => this.onEvent(event));
+    // Events that arrive while the page loads are replayed once it has (see load).
+    this.liveEvents = holdUntilReady((event) => this.onEvent(event));
+    this.unsubscribe = events.subscribe((event) => this.liveEvents.handle(event));
   }
 
   async start() {
@@ -100,8 +100,7 @@ class RunPage {
     this.defaults = defaults[run.method] || {};
     this.ingestMetrics(metrics);
     this.render();
-    this.loaded = true;
-    for (const event of this.buffer.splice(0)) this.onEvent(event);
+    this.liveEvents.ready();
     this.redraw();
     if (Object.values(metrics.series).some((s) => s.points !== null && s.points !== undefined)) {
       this.loadFullResolution(keys);
@@ -455,10 +454,6 @@ class RunPage {
   // --- live data ----------------------------------------------------------------------------------------
 
   onEvent(event) {
-    if (!this.loaded) {
-      this.buffer.push(event);
-      return;
-    }
     if (this.destroyed || this.deleting) return;
     if (event.kind === "reconnected") {
       this.refresh();
