@@ -6,8 +6,6 @@ Imports only: the fork server runs no torch computation, so no thread pool exist
 
 PRELOAD = (
     "torch",
-    # torch.optim imports torch._dynamo when the first optimiser is built (about 1.7 s on 2 cores).
-    "torch._dynamo",
     "gymnasium",
     "gymnasium.envs.mujoco",  # and the MuJoCo bindings
     "core.envs.registry",  # registers RewardLab's own env ids

@@ -25,6 +25,7 @@ from torch import nn
 
 from core.baselines.configs import DPBAConfig
 from core.baselines.potentials import PotentialShaping
+from core.rl.adam import Adam
 from core.rl.networks import ActorCritic, mlp
 from core.rl.transform import ShapingBatch, TransformContext
 
@@ -70,7 +71,7 @@ def expected_potential(candidate_potentials: torch.Tensor, weights: torch.Tensor
 def fit_potential(
     *,
     potential: nn.Module,
-    optimizer: torch.optim.Optimizer,
+    optimizer: Adam,
     inputs: torch.Tensor,
     next_candidates: torch.Tensor,
     next_weights: torch.Tensor,
@@ -139,7 +140,7 @@ class DPBAShaping(PotentialShaping):
         last = self.potential[-1]
         assert isinstance(last, nn.Linear)
         nn.init.zeros_(last.weight)  # Φ ≡ 0 at init: no advice before anything is learned
-        self.optimizer = torch.optim.Adam(
+        self.optimizer = Adam(
             self.potential.parameters(), lr=config.potential_learning_rate, eps=1e-5
         )
         self.agent: ActorCritic | None = None

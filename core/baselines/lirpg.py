@@ -27,6 +27,7 @@ import torch
 from torch import nn
 
 from core.baselines.configs import LirpgConfig, LirpgVariant
+from core.rl.adam import Adam
 from core.rl.networks import ActorCritic, mlp
 from core.rl.ppo import clipped_surrogate_loss
 from core.rl.returns import gae_advantages
@@ -172,7 +173,7 @@ class LirpgShaping(RewardTransform):
             out_gain=1.0,
         ).to(context.device)
         # Adam's default eps: the meta-gradient scales with α (about 1e-4 here), and eps = 1e-5 would damp it.
-        self.intrinsic_optimizer = torch.optim.Adam(
+        self.intrinsic_optimizer = Adam(
             self.intrinsic_net.parameters(), lr=config.intrinsic_learning_rate
         )
         self.primary_critic = PrimaryCritic(context)

@@ -8,6 +8,7 @@ import torch
 from torch import nn
 
 from core.config import PPOConfig
+from core.rl.adam import Adam
 from core.rl.networks import ActorCritic
 
 
@@ -74,7 +75,7 @@ class PPOBatch(NamedTuple):
 def ppo_update(
     *,
     agent: ActorCritic,
-    optimizer: torch.optim.Optimizer,
+    optimizer: Adam,
     batch: PPOBatch,
     config: PPOConfig,
     generator: torch.Generator,

@@ -32,6 +32,7 @@ from core.events import (
 )
 from core.provenance import run_provenance, write_run_config
 from core.rewards.expression import HelperInputs, HelperReward, compile_helper_reward
+from core.rl.adam import Adam
 from core.rl.checkpoint import load_training_state, save_checkpoint
 from core.rl.experience import ExperienceBatch, ExperienceCollector, make_lockstep_envs
 from core.rl.networks import ActorCritic, NumpyPolicy
@@ -163,10 +164,8 @@ def train_with_transform(
             log_std_init=ppo.log_std_init,
             value_heads=2 if transform.primary_value_head else 1,
         ).to(device)
-        # foreach: one kernel per step for all parameters; the per-tensor loop costs as much as the backward pass.
-        optimizer = torch.optim.Adam(
-            agent.parameters(), lr=ppo.learning_rate, eps=1e-5, foreach=True
-        )
+        # torch's Adam (foreach: one kernel per step for all parameters), without torch.optim's start-up cost.
+        optimizer = Adam(agent.parameters(), lr=ppo.learning_rate, eps=1e-5)
         normalizer = ObservationNormalizer(
             env_description.obs_dim, enabled=ppo.normalize_observations, clip=ppo.obs_clip
         )

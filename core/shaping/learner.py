@@ -25,6 +25,7 @@ from typing import Any
 import torch
 
 from core.events import helper_metric_key
+from core.rl.adam import Adam
 from core.rl.networks import ActorCritic
 from core.rl.normalization import RunningMeanStd
 from core.rl.transform import RewardTransform, ShapingBatch, TransformContext
@@ -90,7 +91,7 @@ class ImplicitShaping(RewardTransform):
                 }
             )
         self.optimizer = (
-            torch.optim.Adam([g for g in groups if g["params"]], lr=config.outer_learning_rate)
+            Adam([g for g in groups if g["params"]], lr=config.outer_learning_rate)
             if self.phi
             else None
         )
