@@ -43,6 +43,18 @@ def stored_steps(recorder: RunRecorder) -> list[int]:
         )
 
 
+def metrics_payloads(recorder: RunRecorder) -> list[dict]:
+    """The run's stored ``metrics`` stream events, in order."""
+    with Session(recorder.engine) as session:
+        return list(
+            session.scalars(
+                select(RunEvent.payload)
+                .where(RunEvent.run_id == recorder.run_id, RunEvent.kind == "metrics")
+                .order_by(RunEvent.id)
+            ).all()
+        )
+
+
 def test_events_are_grouped_kept_in_order_and_the_end_is_written_at_once(recorder):
     batches = BatchingRecorder(recorder, flush_interval_s=3600)  # nothing flushes by time here
     assert batches.submit(metrics(1)) is False
@@ -52,12 +64,8 @@ def test_events_are_grouped_kept_in_order_and_the_end_is_written_at_once(recorde
     assert stored_steps(recorder) == [64]  # the rest wait for the group...
     batches.submit(core.RunFinished(env_steps=64 * 100, summary={}))  # ... which the end writes
     assert stored_steps(recorder) == [64 * i for i in range(1, 101)]
+    events = metrics_payloads(recorder)
     with Session(recorder.engine) as session:
-        events = session.scalars(
-            select(RunEvent.payload)
-            .where(RunEvent.run_id == recorder.run_id, RunEvent.kind == "metrics")
-            .order_by(RunEvent.id)
-        ).all()
         run = read_run(session=session, run_id=recorder.run_id)
     assert [e["iteration"] for e in events] == list(range(1, 101))
     assert run is not None and run.status == "finished" and run.iteration == 100
@@ -119,12 +127,8 @@ def test_episodes_reported_early_are_stored_numbered_and_streamed_before_their_i
         )
     )
     batches.submit(core.RunFinished(env_steps=64, summary={}))
+    payloads = metrics_payloads(recorder)
     with Session(recorder.engine) as session:
-        payloads = session.scalars(
-            select(RunEvent.payload)
-            .where(RunEvent.run_id == recorder.run_id, RunEvent.kind == "metrics")
-            .order_by(RunEvent.id)
-        ).all()
         run = read_run(session=session, run_id=recorder.run_id)
         series = read_metric_series(
             session=session, run_id=recorder.run_id, keys=["episode/return"]
