@@ -17,6 +17,9 @@ export function withAlpha(hex, alpha) {
 /** The primary (true, undelayed) return: the run page's first chart and its "latest return". */
 export const PRIMARY_RETURN = "rollout/episode_return";
 
+/** Each episode's primary return, at the step it ended: streamed as episodes end, before their iteration. */
+export const EPISODE_RETURN = "episode/return";
+
 /** Helper `index`'s colour on the run page, its z chart and its r_h curve alike (the returns take the first two). */
 export function helperColor(index) {
   return PALETTE[(index + 2) % PALETTE.length];
@@ -33,7 +36,7 @@ export function groupColor(index) {
 /**
  * The charts of a run page, in page order. A chart's series name metric keys: `key` the curve, `lower` and
  * `upper` (or `std`, for mean +- std) its band; `scale: "y2"` puts a curve on the right axis (`rightScale`),
- * `faintless` draws no raw curve under it. Helper charts name their `helper` (its verdict shows beside it).
+ * `faintless` draws no raw curve under it, `width` is the line's (1.75 px by default). Helper charts name their `helper` (its verdict shows beside it).
  *
  * @param {string[]} helperNames the run's helpers, in its order
  */
@@ -49,6 +52,8 @@ export function runChartSpecs(helperNames) {
       series: [
         { key: PRIMARY_RETURN, label: "primary return", color: PALETTE[0] },
         { key: "rollout/shaped_return", label: "shaped return", color: PALETTE[1] },
+        // Thin, under the iteration means: the first returns show within a second of the run's start.
+        { key: EPISODE_RETURN, label: "episode returns", color: withAlpha(PALETTE[0], 0.45), width: 1, faintless: true },
       ],
     },
   ];
@@ -151,7 +156,7 @@ export function runChartData(spec, seriesByKey, smoothing) {
   const column = (key) => (key && keys.includes(key) ? aligned.ys[keys.indexOf(key)] : null);
   const series = present.map((s) => {
     const raw = column(s.key);
-    const out = { label: s.label, color: s.color, scale: s.scale, dash: s.dash, values: debiasedEma(raw, smoothing) };
+    const out = { label: s.label, color: s.color, scale: s.scale, dash: s.dash, width: s.width, values: debiasedEma(raw, smoothing) };
     if (smoothing > 0 && !s.faintless) out.faint = raw;
     const lower = column(s.lower);
     const upper = column(s.upper);

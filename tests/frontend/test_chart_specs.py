@@ -64,6 +64,7 @@ def test_charts_of_a_run_with_two_helpers_in_page_order():
     assert [(s["key"], s["label"], s["color"]) for s in charts["return"]["series"]] == [
         ("rollout/episode_return", "primary return", BLUE),
         ("rollout/shaped_return", "shaped return", ORANGE),
+        ("episode/return", "episode returns", "rgba(37, 99, 235, 0.45)"),
     ]
     assert [(s["label"], s["color"]) for s in charts["helper-rewards"]["series"]] == [
         ("upright", GREEN),
@@ -116,7 +117,7 @@ def test_spec_keys_are_the_curves_and_their_bands():
         "shaping/helper_weight_flipped_fraction/upright",
     ]
     assert bonus_keys == ["shaping/bonus_reward_mean", "shaping/bonus_reward_std"]
-    assert return_keys == ["rollout/episode_return", "rollout/shaped_return"]
+    assert return_keys == ["rollout/episode_return", "rollout/shaped_return", "episode/return"]
 
 
 # --- what a run-page chart is given ---------------------------------------------------------------------
@@ -143,6 +144,15 @@ def test_smoothed_curves_carry_their_raw_points_faint_and_only_curves_with_point
     assert curve["label"] == "primary return" and curve["color"] == BLUE
     assert curve["values"] == pytest.approx([1, 5 / 3, 17 / 7])
     assert curve["faint"] == [1, 2, 3]
+
+
+def test_before_the_first_iteration_the_return_chart_draws_the_episodes_that_ended():
+    data = chart_data("return", {"episode/return": ([12, 30], [12.0, 18.0])}, 0.6)
+    assert data["x"] == [12, 30]
+    (curve,) = data["series"]
+    assert curve["label"] == "episode returns" and curve["width"] == 1
+    assert curve["values"] == pytest.approx([12, (0.6 * 0.4 * 12 + 0.4 * 18) / (1 - 0.6**2)])
+    assert "faint" not in curve  # thin already: no raw curve under it
 
 
 def test_without_smoothing_there_is_no_faint_curve():
