@@ -25,7 +25,9 @@ TRAIN_TIMEOUT_MS = (
 )
 
 
-HAS_CURVE_JS = """canvas => {
+HAS_CURVE_JS = """selector => {
+    const canvas = document.querySelector(selector);
+    if (!canvas) return false;
     const { data } = canvas.getContext("2d").getImageData(0, 0, canvas.width, canvas.height);
     let coloured = 0;
     for (let i = 0; i < data.length; i += 4) {
@@ -37,9 +39,11 @@ HAS_CURVE_JS = """canvas => {
 """True once the canvas shows pixels of a saturated colour: curves and bands (axes, grid, labels are grey)."""
 
 
-def wait_for_curve(canvas: Locator, timeout: float = 10_000) -> None:
-    """Wait (polling in the page, no sleep) until the chart's canvas shows a curve."""
-    canvas.page.wait_for_function(HAS_CURVE_JS, arg=canvas.element_handle(), timeout=timeout)
+def wait_for_curve(page: Page, chart_id: str, timeout: float = 10_000) -> None:
+    """Wait (polling in the page, no sleep) until the chart's canvas shows a curve. The canvas is looked up at
+    each poll: a chart whose set of curves changes (its episodes come before its first iteration) is rebuilt."""
+    selector = f'[data-chart="{chart_id}"] canvas'
+    page.wait_for_function(HAS_CURVE_JS, arg=selector, timeout=timeout)
 
 
 def fill_run_form(page: Page, *, steps: int, seed: int) -> None:
@@ -63,7 +67,7 @@ def expect_chart_drawn(page: Page, chart_id: str, *, timeout: float | None = Non
     )
     canvas = card.locator("canvas")
     expect(canvas).to_have_count(1)
-    wait_for_curve(canvas)
+    wait_for_curve(page, chart_id)
     return card
 
 
