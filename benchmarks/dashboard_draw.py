@@ -19,6 +19,11 @@ Run: ``python benchmarks/dashboard_draw.py`` (seeding 100k iterations takes abou
 ``--before REF`` also serves the page of an older commit (its ``frontend_static/``, from ``git archive``) with
 this API and the same database, and measures both in one run. Target (issue 17): the first chart in under
 300 ms.
+
+``--page compare [--runs 10]`` seeds that many such runs instead and opens the compare page of all of them
+on ``rollout/episode_return`` (each run's series at full resolution: its IQM and mean curves need every run's
+points at shared steps), timed to the compare chart's first draw (``compare-page:first-chart-draw``).
+Target (issue 17): under 1 s for 10 runs.
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ from sqlalchemy.orm import Session
 
 import core
 from app.config import Settings
-from app.db.crud.recording import record_metrics
+from app.db.crud.recording import record_metrics_many
 from app.db.crud.runs import NewRun, create_run, transition_run
 from app.db.engine import make_engine
 from app.db.schema import upgrade_schema
@@ -97,39 +102,48 @@ def metric_values(iteration: int, keys: tuple[str, ...]) -> dict[str, float]:
     return {key: base / (1 + i) + i for i, key in enumerate(keys)}
 
 
-def seed_database(database_url: str, iterations: int, keys: tuple[str, ...]) -> int:
-    """One finished run with ``iterations`` Metrics events; returns the number of metric points stored."""
+def seed_database(database_url: str, iterations: int, keys: tuple[str, ...], runs: int = 1) -> int:
+    """``runs`` finished runs (ids 1..runs, seeds 1..runs) of ``iterations`` Metrics events each, recorded
+    as a worker records them (``record_metrics_many``, a batch per transaction); returns the points stored."""
     engine = make_engine(database_url)
     upgrade_schema(engine)
     key_ids: dict[str, int] = {}
-    with Session(engine) as session, session.begin():
-        run = create_run(
-            session=session,
-            run=NewRun(
-                env="CartPole-v1",
-                method="implicit",
-                helpers=[{"name": "upright", "expression": "-0.1 * (abs(theta) < 0.05)"}],
-                total_steps=iterations * STEPS_PER_ITERATION,
-                seed=1,
-                tags=["benchmark"],
-                notes="dashboard_draw.py",
-                status="running",
-            ),
-        )
-        run_id = run.id
-    for start in range(1, iterations + 1, BATCH):
+    for seed in range(1, runs + 1):
         with Session(engine) as session, session.begin():
-            for iteration in range(start, min(iterations, start + BATCH - 1) + 1):
-                event = core.Metrics(
+            run = create_run(
+                session=session,
+                run=NewRun(
+                    env="CartPole-v1",
+                    method="implicit",
+                    helpers=[{"name": "upright", "expression": "-0.1 * (abs(theta) < 0.05)"}],
+                    total_steps=iterations * STEPS_PER_ITERATION,
+                    seed=seed,
+                    tags=["benchmark"],
+                    notes="dashboard_draw.py",
+                    status="running",
+                ),
+            )
+            run_id = run.id
+        summary = None
+        for start in range(1, iterations + 1, BATCH):
+            events = [
+                core.Metrics(
                     iteration=iteration,
                     env_steps=iteration * STEPS_PER_ITERATION,
-                    values=metric_values(iteration, keys),
+                    values=metric_values(iteration + 7919 * seed, keys),
                 )
-                record_metrics(session=session, run_id=run_id, event=event, key_ids=key_ids)
-    with Session(engine) as session, session.begin():
-        transition_run(session=session, run_id=run_id, to="finished", from_statuses=("running",))
+                for iteration in range(start, min(iterations, start + BATCH - 1) + 1)
+            ]
+            with Session(engine) as session, session.begin():
+                summary, _ = record_metrics_many(
+                    session=session, run_id=run_id, events=events, key_ids=key_ids, summary=summary
+                )
+        with Session(engine) as session, session.begin():
+            transition_run(
+                session=session, run_id=run_id, to="finished", from_statuses=("running",)
+            )
     engine.dispose()
-    return iterations * len(keys)
+    return runs * iterations * len(keys)
 
 
 class Server:
@@ -178,19 +192,40 @@ MEASURE_JS = """() => {
 }"""
 
 
-def measure(url: str, repeats: int) -> list[dict[str, Any]]:
+MEASURE_COMPARE_JS = """() => {
+  const first = performance.getEntriesByName("compare-page:first-chart-draw")[0];
+  const mount = performance.getEntriesByName("compare-page:mount-to-first-draw")[0];
+  const metrics = performance.getEntriesByType("resource").filter((r) => /\\/api\\/runs\\/\\d+\\/metrics/.test(r.name));
+  return {
+    firstDrawMs: first.startTime,
+    mountToFirstDrawMs: mount.duration,
+    metricsRequests: metrics.length,
+    slowestMetricsRequestMs: Math.max(...metrics.map((r) => r.duration)),
+    metricsBytes: metrics.reduce((total, r) => total + r.encodedBodySize, 0),
+    points: Number(document.querySelector(".chart").dataset.points),
+  };
+}"""
+
+
+def measure(url: str, repeats: int, runs: int | None = None) -> list[dict[str, Any]]:
+    """Page loads of the run page of run 1, or (``runs``) of the compare page of runs 1..runs."""
+    if runs is None:
+        path, mark, script = "/#/runs/1", "run-page:first-chart-draw", MEASURE_JS
+    else:
+        ids = ",".join(str(i) for i in range(1, runs + 1))
+        path = f"/#/compare?runs={ids}&metric=rollout/episode_return"
+        mark, script = "compare-page:first-chart-draw", MEASURE_COMPARE_JS
     results = []
     with sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         for _ in range(repeats):
             context = browser.new_context(viewport={"width": 1366, "height": 768})
             page = context.new_page()
-            page.goto(f"{url}/#/runs/1")
+            page.goto(url + path)
             page.wait_for_function(
-                "() => performance.getEntriesByName('run-page:first-chart-draw').length > 0",
-                timeout=120_000,
+                f"() => performance.getEntriesByName('{mark}').length > 0", timeout=120_000
             )
-            results.append(page.evaluate(MEASURE_JS))
+            results.append(page.evaluate(script))
             context.close()
         browser.close()
     return results
@@ -201,6 +236,13 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=100_000)
     parser.add_argument("--keys", choices=("return", "all"), default="return")
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument(
+        "--page",
+        choices=("run", "compare"),
+        default="run",
+        help="the run page of one run, or the compare page of --runs runs",
+    )
+    parser.add_argument("--runs", type=int, default=10, help="runs on the compare page")
     parser.add_argument(
         "--db", type=Path, help="keep the seeded database here, and reuse it if it exists"
     )
@@ -216,10 +258,11 @@ def main() -> None:
             print(f"reusing {db}")
         else:
             start = time.perf_counter()
-            points = seed_database(database_url, args.iterations, keys)
+            runs = args.runs if args.page == "compare" else 1
+            points = seed_database(database_url, args.iterations, keys, runs=runs)
             print(
-                f"seeded {points:,} metric points ({args.iterations:,} iterations x {len(keys)} keys) "
-                f"in {time.perf_counter() - start:.1f} s"
+                f"seeded {points:,} metric points ({runs} runs x {args.iterations:,} iterations x "
+                f"{len(keys)} keys) in {time.perf_counter() - start:.1f} s"
             )
         settings = Settings(database_url=database_url, artifact_root=Path(folder) / "runs")
         pages: dict[str, Path | None] = {}
@@ -236,7 +279,10 @@ def main() -> None:
         pages["page now"] = None
         for label, frontend in pages.items():
             with Server(settings, frontend) as server:
-                report(label, measure(server.url, args.repeats))
+                if args.page == "compare":
+                    report_compare(label, measure(server.url, args.repeats, runs=args.runs))
+                else:
+                    report(label, measure(server.url, args.repeats))
 
 
 def report(label: str, results: list[dict[str, Any]]) -> None:
@@ -257,6 +303,24 @@ def report(label: str, results: list[dict[str, Any]]) -> None:
     size = results[0]["metricsBytes"]
     if size:
         print(f"  metrics JSON of the first paint: {size / 1e6:.2f} MB")
+
+
+def report_compare(label: str, results: list[dict[str, Any]]) -> None:
+    first = results[0]
+    print(
+        f"{label}: compare chart first drawn with {first['points']:,} points on its x grid, "
+        f"{first['metricsRequests']} metrics requests ({first['metricsBytes'] / 1e6:.2f} MB); "
+        f"median of {len(results)} page loads:"
+    )
+    for name, text in (
+        ("firstDrawMs", "navigation start -> first chart draw"),
+        ("mountToFirstDrawMs", "compare page mount -> first chart draw"),
+        ("slowestMetricsRequestMs", "slowest GET /api/runs/{id}/metrics"),
+    ):
+        values = [r[name] for r in results]
+        print(
+            f"  {text:<54} {statistics.median(values):8.0f} ms  (all: {', '.join(f'{v:.0f}' for v in values)})"
+        )
 
 
 if __name__ == "__main__":

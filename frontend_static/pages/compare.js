@@ -42,6 +42,8 @@ const VERDICT_REFRESH_MS = 10000;
 
 export async function mount(root, { query, navigate }) {
   document.title = "Compare · RewardLab";
+  performance.clearMarks("compare-page:first-chart-draw"); // benchmarks/dashboard_draw.py --page compare
+  performance.mark("compare-page:mount");
   const sweepId = Number(query.get("sweep"));
   if (Number.isInteger(sweepId) && sweepId > 0) {
     const page = new ComparePage(root, [], query, navigate, sweepId);
@@ -327,7 +329,17 @@ class ComparePage {
       ),
       h("section", { class: "card" }, h("h2", { class: "card-title" }, "Runs"), this.runsHost),
     );
-    this.chart = new LineChart(chartBody, { height: 320, ariaLabel: "Runs compared against env steps", emptyText: "No points yet" });
+    this.chart = new LineChart(chartBody, {
+      height: 320,
+      ariaLabel: "Runs compared against env steps",
+      emptyText: "No points yet",
+      onFirstDraw: () => {
+        if (!performance.getEntriesByName("compare-page:first-chart-draw").length) {
+          performance.mark("compare-page:first-chart-draw");
+          performance.measure("compare-page:mount-to-first-draw", "compare-page:mount", "compare-page:first-chart-draw");
+        }
+      },
+    });
   }
 
   renderSweepStatus() {
