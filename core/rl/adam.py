@@ -111,7 +111,8 @@ class Adam:
             torch._foreach_addcdiv_(params, exp_avgs, denominators, step_sizes)
 
     def state_dict(self) -> dict[str, Any]:
-        """torch.optim.Adam's layout: parameters numbered across groups, state by number."""
+        """torch.optim.Adam's layout: parameters numbered across groups, state by number (the state's own
+        tensors, as torch's: saving a checkpoint serialises them, so copying them first would be work twice)."""
         numbers: dict[torch.Tensor, int] = {}
         groups = []
         for group in self.param_groups:
@@ -126,10 +127,7 @@ class Adam:
                     "params": list(range(first, first + len(group["params"]))),
                 }
             )
-        state = {
-            numbers[param]: {key: value.clone() for key, value in s.items()}
-            for param, s in self.state.items()
-        }
+        state = {numbers[param]: dict(s) for param, s in self.state.items()}
         return {"state": state, "param_groups": groups}
 
     def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:

@@ -19,7 +19,7 @@ import {
 } from "../api.js";
 import { getDefaultsByMethod } from "../catalog.js";
 import { LineChart, scheduleRedraw, smoothingSlider } from "../charts.js";
-import { PRIMARY_RETURN, runChartData, runChartSpecs, specKeys } from "../chartSpecs.js";
+import { EPISODE_RETURN, PRIMARY_RETURN, runChartData, runChartSpecs, specKeys } from "../chartSpecs.js";
 import { field, h, holdUntilReady, latestOnly, setChildren } from "../dom.js";
 import { events } from "../events.js";
 import { formatDateTime, formatDuration, formatSteps, formatValue, formatWeight } from "../format.js";
@@ -466,7 +466,7 @@ class RunPage {
         if (data.env_steps <= this.loadedUpTo) return; // already in what was fetched
         for (const [key, value] of Object.entries(data.values)) this.push(key, data.env_steps, value);
         for (const episode of data.episodes || []) {
-          this.push("episode/return", episode.env_steps, episode.return);
+          this.push(EPISODE_RETURN, episode.env_steps, episode.return);
           this.push("episode/length", episode.env_steps, episode.length);
         }
         this.loadedUpTo = data.env_steps;
