@@ -82,6 +82,9 @@ class Settings(BaseSettings):
     """``os.nice`` increment of the training processes, so the API stays responsive while they use every core."""
     sse_poll_interval_s: float = Field(default=0.25, gt=0)
     """How often an event stream looks for new stored events."""
+    series_cache_mib: int = Field(default=128, ge=0)
+    """Memory for runs' metric series kept between requests (least recently read runs go first): a page of
+    long runs opened again reads only the points stored since (0: read every request from the store)."""
     viewer: bool = True
     """Start the 3D viewer (one viser server on 127.0.0.1) with the service; false skips it (tests, headless)."""
     event_retention_s: float = Field(default=600.0, ge=0)

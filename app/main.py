@@ -21,11 +21,13 @@ from app.api.errors import install_error_handlers
 from app.api.openapi import install_openapi, operation_id
 from app.api.routes.runs import RunListCache
 from app.config import Settings, get_settings
+from app.dashboard_files import DashboardFiles
 from app.db.crud.events import prune_events
 from app.db.crud.queue import resume_interrupted_runs
 from app.db.crud.rollouts import fail_unfinished_rollouts
 from app.db.engine import make_engine
 from app.db.schema import upgrade_schema
+from app.series_cache import SeriesCache
 from app.viewer.pool import ViewerPool
 from app.viewer.session import viser_client_dir
 from app.worker.ray_runner import RayRunner
@@ -167,6 +169,7 @@ def create_app(settings: Settings | None = None, *, runner: Runner | None = None
     install_error_handlers(app)
     app.state.settings = settings
     app.state.run_list_cache = RunListCache()
+    app.state.series_cache = SeriesCache(settings.series_cache_mib * 2**20)
     app.include_router(api_router)
     install_openapi(app, token_required=settings.token is not None)
     # viser's own prebuilt client (one self-contained page): replays a rollout's .viser recording with
@@ -176,5 +179,5 @@ def create_app(settings: Settings | None = None, *, runner: Runner | None = None
         app.mount(
             "/viser-client", StaticFiles(directory=client_dir, html=True), name="viser-client"
         )
-    app.mount("/", StaticFiles(directory=find_frontend_dir(), html=True), name="frontend")
+    app.mount("/", DashboardFiles(find_frontend_dir()), name="frontend")
     return app

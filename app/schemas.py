@@ -521,6 +521,11 @@ class MetricSeries(BaseModel):
     values: list[float]
     points: int | None = None
     """How many points the series has at full resolution, when ``max_points`` reduced it; else null."""
+    final: float | None = None
+    """With ``final_points``: the mean of the series' last ``final_points`` values, at full resolution."""
+    area: float | None = None
+    """With ``final_points``: the area under the series (trapezoidal, at full resolution) divided by the steps
+    it spans, i.e. its average over training (one point: its value)."""
 
 
 class MetricsPublic(BaseModel):

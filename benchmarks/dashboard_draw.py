@@ -21,9 +21,13 @@ this API and the same database, and measures both in one run. Target (issue 17):
 300 ms.
 
 ``--page compare [--runs 10]`` seeds that many such runs instead and opens the compare page of all of them
-on ``rollout/episode_return`` (each run's series at full resolution: its IQM and mean curves need every run's
-points at shared steps), timed to the compare chart's first draw (``compare-page:first-chart-draw``).
-Target (issue 17): under 1 s for 10 runs.
+on ``rollout/episode_return`` (each run's series reduced for drawing, with its final value and area under the
+curve computed by the server at full resolution), timed to the compare chart's first draw
+(``compare-page:first-chart-draw``). Target (issue 17): under 1 s for 10 runs.
+
+The first page load of a run reads its series from the store; the service keeps them in memory
+(``app/series_cache.py``), so later loads read only what was stored since: the first of "all" is the cold
+load, the median the warm one.
 """
 
 from __future__ import annotations

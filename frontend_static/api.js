@@ -217,12 +217,14 @@ export function deleteRun(runId, options) {
 }
 
 /**
- * GET /api/runs/{id}/metrics?keys=&after=&max_points= -> {"series": {key: {steps, values, points}}, "last_step"}.
- * With maxPoints, a longer series comes reduced for drawing (its first and last point exact) and says in
- * ``points`` how many it has at full resolution.
+ * GET /api/runs/{id}/metrics?keys=&after=&max_points=&final_points= -> {"series": {key: {steps, values, points,
+ * final, area}}, "last_step"}. With maxPoints, a longer series comes reduced for drawing (its first and last
+ * point exact) and says in ``points`` how many it has at full resolution; with finalPoints, each series also
+ * gives its mean over its last finalPoints values (``final``) and its area under the curve per step (``area``),
+ * both at full resolution.
  */
-export function getRunMetrics(runId, { keys, after, maxPoints, ...options } = {}) {
-  const params = { keys: keys ? keys.join(",") : undefined, after, max_points: maxPoints };
+export function getRunMetrics(runId, { keys, after, maxPoints, finalPoints, ...options } = {}) {
+  const params = { keys: keys ? keys.join(",") : undefined, after, max_points: maxPoints, final_points: finalPoints };
   return request("GET", `/api/runs/${runId}/metrics`, { ...options, params });
 }
 

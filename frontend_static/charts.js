@@ -11,6 +11,12 @@ import { PALETTE, plotColumns, plotScales, plotSeries, seriesSignature } from ".
 import { h, setChildren } from "./dom.js";
 import { formatSteps, formatValue } from "./format.js";
 
+/** Points per series worth sending for a first paint: two per device pixel across the window (see
+ * GET /api/runs/{id}/metrics?max_points=, a min/max reduction that draws the same picture). */
+export function displayPoints() {
+  return Math.max(512, 2 * Math.ceil(window.innerWidth * (window.devicePixelRatio || 1)));
+}
+
 /**
  * `draw` at the next animation frame, however often this is called before it: a burst of metrics events (or a
  * dragged slider) redraws once per frame. `schedule.cancel()` drops a pending draw (a page being left).
@@ -61,6 +67,7 @@ export class LineChart {
    * @param {{min?: number, max?: number, label?: string}} [options.rightScale] a second y axis, on the right
    * @param {{min?: number, max?: number}} [options.leftRange] a fixed range of the left y axis
    * @param {(chart: LineChart) => void} [options.onFirstDraw] once, when the first data point is drawn
+   * @param {(chart: LineChart) => void} [options.onZoom] when the user drags out a range to zoom into
    * @param {string} [options.ariaLabel]
    */
   constructor(container, options = {}) {
@@ -86,7 +93,8 @@ export class LineChart {
     return this.data.x.length;
   }
 
-  setData(data) {
+  /** New curves; `keepZoom` leaves the x range the user zoomed into (else the plot fits the data). */
+  setData(data, { keepZoom = false } = {}) {
     this.data = data;
     const hasPoints = data.x.length > 0;
     this.container.dataset.points = String(data.x.length);
@@ -97,7 +105,7 @@ export class LineChart {
       this.signature = signature;
       this.build(data, columns);
     } else {
-      this.plot.setData(columns);
+      this.plot.setData(columns, !keepZoom);
     }
   }
 
@@ -127,6 +135,7 @@ export class LineChart {
           },
         ],
         setCursor: [(u) => chart.showReadout(u)],
+        setSelect: [(u) => u.select.width > 0 && chart.options.onZoom?.(chart)],
       },
     };
     this.plot = new uPlot(opts, columns, this.plotHost);

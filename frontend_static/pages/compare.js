@@ -4,7 +4,7 @@
 
 import { cancelSweep, getHelperWeights, getRun, getRunMetrics, getSweep, listRuns, listSweeps } from "../api.js";
 import { getDefaultsByMethod } from "../catalog.js";
-import { LineChart, legendSwatch, scheduleRedraw, smoothingSlider } from "../charts.js";
+import { LineChart, displayPoints, legendSwatch, scheduleRedraw, smoothingSlider } from "../charts.js";
 import { compareChartData, groupColor } from "../chartSpecs.js";
 import { field, h, holdUntilReady, latestOnly, setChildren } from "../dom.js";
 import { events } from "../events.js";
@@ -39,6 +39,19 @@ const METRICS = [
 ];
 const FINAL_POINTS = 10;
 const VERDICT_REFRESH_MS = 10000;
+
+/**
+ * A run's series as the page holds it: `total` points at full resolution; `reduced` when the server sent a
+ * reduction of them, and then its exact
+ * `final` value and `area` per step (undefined: the page computes them from the points it has; null: the server
+ * found no finite value; a reduced series whose summary went stale is reloaded, see reloadRun).
+ */
+function seriesState(s) {
+  if (!s) return { steps: [], values: [], reduced: false, total: 0, final: undefined, area: undefined };
+  const reduced = s.points !== null && s.points !== undefined;
+  const total = reduced ? s.points : s.steps.length; // points at full resolution
+  return { steps: s.steps, values: s.values, reduced, total, final: reduced ? s.final : undefined, area: reduced ? s.area : undefined };
+}
 
 export async function mount(root, { query, navigate }) {
   document.title = "Compare · RewardLab";
@@ -135,7 +148,9 @@ class ComparePage {
     this.smoothing = query.has("smoothing") ? Number(query.get("smoothing")) : 0.6;
     this.showRuns = query.get("individual") !== "0";
     this.statistic = query.get("statistic") === "mean" ? "mean" : "iqm";
-    this.series = new Map(); // run id -> {steps, values}
+    this.series = new Map(); // run id -> seriesState: {steps, values, reduced, final, area}
+    this.fullResolution = false;
+    this.reloads = new Map(); // run id -> its reduced series' reload, one at a time
     // The runs refetched one fetch at a time, the last after the last status event (see latestOnly).
     this.refreshRunsSoon = latestOnly(() => this.refreshRuns().catch(() => {})); // the next event tries again
     this.destroyed = false;
@@ -190,6 +205,8 @@ class ComparePage {
   async start() {
     let runs;
     let defaults;
+    // Runs named in the address: their series are asked for with the runs themselves.
+    const fetched = this.sweepId === null ? this.fetchMetric(this.ids) : null;
     try {
       [runs, defaults] = await Promise.all([this.loadRuns(), getDefaultsByMethod()]);
     } catch (error) {
@@ -210,25 +227,60 @@ class ComparePage {
         ? this.sweep.axes.filter((a) => a.name !== "seed" && a.values.length > 1).map((a) => a.name)
         : differingKeys(this.runs, this.candidateKeys, this.defaults);
     this.render();
-    await Promise.all([this.loadMetric(), this.loadVerdicts()]);
+    await this.loadMetric({ fetched });
+    // After the first draw: the verdicts' requests would compete with the series' for the server.
+    await this.loadVerdicts();
     // A short run can start and finish while the page loads: replay what arrived meanwhile, then refetch the
     // runs once the event stream is live, so that nothing missed before it connected stays stale.
     this.liveEvents.ready();
     events.whenLive().then(() => this.refreshRunsSoon());
   }
 
-  async loadMetric() {
+  /**
+   * Every run's answer for the metric (run id -> {series}): reduced to what the chart can show (the server
+   * keeps each bucket's lowest and highest point), with its final value and area under the curve computed by
+   * the server at full resolution, so the tables stay exact. `full` asks for every point instead (a zoom).
+   */
+  async fetchMetric(ids, { full = false } = {}) {
+    const request = full ? { keys: [this.metric] } : { keys: [this.metric], maxPoints: displayPoints(), finalPoints: FINAL_POINTS };
+    const answers = await Promise.all(ids.map((id) => getRunMetrics(id, request).catch(() => ({ series: {} }))));
+    return new Map(ids.map((id, i) => [id, answers[i]]));
+  }
+
+  /** The runs' series of the metric (fetched now, or the answers of a fetch begun earlier), then a redraw. */
+  async loadMetric({ full = false, fetched = null } = {}) {
     const metric = this.metric;
-    const results = await Promise.all(
-      this.runs.map((run) => getRunMetrics(run.id, { keys: [metric] }).catch(() => ({ series: {} }))),
-    );
+    const answers = await (fetched ?? this.fetchMetric(this.runs.map((run) => run.id), { full }));
     if (this.destroyed || metric !== this.metric) return;
     this.series.clear();
-    this.runs.forEach((run, i) => {
-      const s = results[i].series[metric] || { steps: [], values: [] };
-      this.series.set(run.id, { steps: s.steps, values: s.values });
+    for (const run of this.runs) this.series.set(run.id, seriesState(answers.get(run.id)?.series[metric]));
+    this.fullResolution = full || [...this.series.values()].every((s) => !s.reduced);
+    this.redraw({ keepZoom: full });
+  }
+
+  /** One run's reduced series and exact summary again, after live points made its summary stale. */
+  async reloadRun(runId) {
+    const metric = this.metric;
+    let result;
+    try {
+      result = await getRunMetrics(runId, { keys: [metric], maxPoints: displayPoints(), finalPoints: FINAL_POINTS });
+    } catch {
+      return; // the next live point asks again
+    }
+    const s = this.series.get(runId);
+    if (this.destroyed || metric !== this.metric || !s || !s.reduced) return;
+    const fresh = seriesState(result.series[metric]);
+    // Points that arrived live after the answer stay drawn; each asked for a reload of its own, still to come.
+    const last = fresh.steps.length ? fresh.steps[fresh.steps.length - 1] : -Infinity;
+    s.steps.forEach((step, i) => {
+      if (step > last) {
+        fresh.steps.push(step);
+        fresh.values.push(s.values[i]);
+        fresh.total += 1;
+      }
     });
-    this.redraw();
+    this.series.set(runId, fresh);
+    this.scheduleRedraw();
   }
 
   /** The helpers' names over all the runs compared, each once. */
@@ -333,6 +385,13 @@ class ComparePage {
       height: 320,
       ariaLabel: "Runs compared against env steps",
       emptyText: "No points yet",
+      // Zooming into a reduced drawing: every point, so that the range zoomed into is drawn exactly.
+      onZoom: () => {
+        if (!this.fullResolution) {
+          this.fullResolution = true;
+          this.loadMetric({ full: true });
+        }
+      },
       onFirstDraw: () => {
         if (!performance.getEntriesByName("compare-page:first-chart-draw").length) {
           performance.mark("compare-page:first-chart-draw");
@@ -397,12 +456,15 @@ class ComparePage {
           if (e.env_steps > last) {
             s.steps.push(e.env_steps);
             s.values.push(e.return);
+            s.total += 1;
           }
         }
       } else if (s && this.metric in data.values && data.env_steps > last) {
         s.steps.push(data.env_steps);
         s.values.push(data.values[this.metric]);
+        s.total += 1;
       }
+      if (s && s.steps.length && s.steps[s.steps.length - 1] > last) this.summaryStale(run.id, s);
       run.env_steps = data.env_steps;
       this.scheduleVerdicts();
       this.scheduleRedraw();
@@ -415,6 +477,17 @@ class ComparePage {
     }
   }
 
+  /** New points: a full series recomputes its summary itself; a reduced one asks the server again. */
+  summaryStale(runId, s) {
+    if (!s.reduced) return; // its summary is computed from its points at each redraw
+    let reload = this.reloads.get(runId);
+    if (!reload) {
+      reload = latestOnly(() => this.reloadRun(runId));
+      this.reloads.set(runId, reload);
+    }
+    reload();
+  }
+
   async refreshRuns() {
     // A sweep's runs in one request: a status event of a 100-run sweep must not cost 100 requests.
     const runs = this.sweepId === null ? await Promise.all(this.runs.map((r) => getRun(r.id).catch(() => r))) : await this.sweepRuns();
@@ -423,7 +496,7 @@ class ComparePage {
     this.scheduleRedraw();
   }
 
-  redraw() {
+  redraw({ keepZoom = false } = {}) {
     if (this.destroyed) return;
     const label = this.metricOptions().find(([k]) => k === this.metric)?.[1] || this.metric;
     this.chartTitle.textContent = label;
@@ -435,16 +508,17 @@ class ComparePage {
     groups.forEach((group, g) => {
       const color = groupColor(g);
       const curves = group.runs.map((run) => {
-        const s = this.series.get(run.id) || { steps: [], values: [] };
-        return { run, steps: s.steps, raw: s.values, smooth: debiasedEma(s.values, w) };
+        const s = this.series.get(run.id) || seriesState(undefined);
+        return { run, steps: s.steps, raw: s.values, smooth: debiasedEma(s.values, w), final: s.final, area: s.area, total: s.total };
       });
       const withData = curves.filter((c) => c.steps.length);
       if (withData.length) {
         const agg = aggregateSeries(withData.map((c) => ({ steps: c.steps, values: c.smooth })));
         lines.push({ group, color, agg, curves: withData });
       }
-      const finals = curves.map((c) => finalValue(c.raw, FINAL_POINTS));
-      const aucs = curves.map((c) => normalizedAreaUnderCurve(c.steps, c.raw));
+      // The server's exact numbers where it gave them (null: none finite), else from the points held.
+      const finals = curves.map((c) => (c.final !== undefined ? (c.final ?? NaN) : finalValue(c.raw, FINAL_POINTS)));
+      const aucs = curves.map((c) => (c.area !== undefined ? (c.area ?? NaN) : normalizedAreaUnderCurve(c.steps, c.raw)));
       summaries.push({
         group,
         color,
@@ -452,9 +526,9 @@ class ComparePage {
         auc: this.statistic === "mean" ? meanAndStandardError(aucs) : iqmInterval(aucs),
         seeds: group.runs.map((r) => r.seed),
       });
-      curves.forEach((c, i) => perRun.push({ run: c.run, group, color, final: finals[i], auc: aucs[i], points: c.steps.length }));
+      curves.forEach((c, i) => perRun.push({ run: c.run, group, color, final: finals[i], auc: aucs[i], points: c.total }));
     });
-    this.chart.setData(compareChartData(lines, { showRuns: this.showRuns }));
+    this.chart.setData(compareChartData(lines, { showRuns: this.showRuns }), { keepZoom });
     this.renderSummary(summaries);
     this.renderVerdicts(groups);
     this.renderRuns(perRun);

@@ -18,7 +18,7 @@ import {
   updateRun,
 } from "../api.js";
 import { getDefaultsByMethod } from "../catalog.js";
-import { LineChart, scheduleRedraw, smoothingSlider } from "../charts.js";
+import { LineChart, displayPoints, scheduleRedraw, smoothingSlider } from "../charts.js";
 import { EPISODE_RETURN, PRIMARY_RETURN, runChartData, runChartSpecs, specKeys } from "../chartSpecs.js";
 import { field, h, holdUntilReady, latestOnly, setChildren } from "../dom.js";
 import { events } from "../events.js";
@@ -36,11 +36,6 @@ const VERDICT_WORDS = {
   flip: "Flip: the learner reverses it: it hurts the primary return as written",
 };
 const VIEWER_LABEL = "Open 3D view";
-
-/** Points per series worth sending for the first paint: two per device pixel across the window. */
-function displayPoints() {
-  return Math.max(512, 2 * Math.ceil(window.innerWidth * (window.devicePixelRatio || 1)));
-}
 
 export async function mount(root, { params, navigate }) {
   performance.clearMarks("run-page:first-chart-draw");
@@ -72,17 +67,16 @@ class RunPage {
 
   async start() {
     document.title = `Run ${this.runId} · RewardLab`;
+    // Only the series the charts draw (not the per-episode ones, nor diagnostics no chart shows), each
+    // reduced to what the widest chart can show (2 points per pixel column); the full resolution follows.
+    // The charts every run has are asked for with the run itself; its helpers' charts once it names them.
+    const firstPaint = { maxPoints: displayPoints() };
+    const baseKeys = runChartSpecs([]).flatMap(specKeys);
     let run;
     let metrics;
     let defaults;
-    let keys;
     try {
-      [run, defaults] = await Promise.all([getRun(this.runId), getDefaultsByMethod()]);
-      // Only the series the charts draw (not the per-episode ones, nor diagnostics no chart shows).
-      keys = runChartSpecs(run.helpers.map((x) => x.name)).flatMap(specKeys);
-      // First paint: each series reduced to what the widest chart can show (2 points per pixel column);
-      // the full resolution follows once the charts are drawn.
-      metrics = await getRunMetrics(this.runId, { keys, maxPoints: displayPoints() });
+      [run, defaults, metrics] = await Promise.all([getRun(this.runId), getDefaultsByMethod(), getRunMetrics(this.runId, { keys: baseKeys, ...firstPaint })]);
     } catch (error) {
       if (error instanceof ApiError && error.status === 404) {
         setChildren(
@@ -100,9 +94,27 @@ class RunPage {
     this.defaults = defaults[run.method] || {};
     this.ingestMetrics(metrics);
     this.render();
+    this.redraw({ only: "return" }); // the first paint: nothing else is built before it
+    const keys = this.specs.flatMap(specKeys);
+    const helperKeys = keys.filter((key) => !baseKeys.includes(key));
+    const answers = [metrics];
+    if (helperKeys.length) {
+      let helperMetrics = null;
+      try {
+        helperMetrics = await getRunMetrics(this.runId, { keys: helperKeys, ...firstPaint });
+      } catch {
+        // drawn once the full resolution arrives, or at the next page load
+      }
+      if (this.destroyed) return;
+      if (helperMetrics) {
+        this.ingestMetrics(helperMetrics);
+        answers.push(helperMetrics);
+      }
+    }
+    // Live points are held until every series is loaded, so none lands before its history.
     this.liveEvents.ready();
-    this.redraw();
-    if (Object.values(metrics.series).some((s) => s.points !== null && s.points !== undefined)) {
+    this.scheduleRedraw();
+    if (answers.some((answer) => Object.values(answer.series).some((s) => s.points !== null && s.points !== undefined))) {
       this.loadFullResolution(keys);
     }
     this.refreshVerdicts();
@@ -581,9 +593,11 @@ class RunPage {
     }
   }
 
-  redraw() {
+  /** Every chart from the points loaded (`only`: that chart alone). */
+  redraw({ only } = {}) {
     if (this.destroyed) return;
     for (const { spec, chart, card } of this.charts.values()) {
+      if (only && spec.id !== only) continue;
       const data = runChartData(spec, this.series, this.smoothing);
       card.hidden = !data && !spec.always;
       if (data) chart.setData(data);

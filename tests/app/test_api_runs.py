@@ -348,25 +348,34 @@ def test_metrics_are_series_by_key_with_keys_and_after_filters(client, session_f
     )
     body = client.get(f"/api/runs/{run['id']}/metrics").json()
     full = None  # "points": the full resolution's size, only when max_points reduced the series
+    # "final" and "area": the series' summary, only when final_points asks for it
     assert body["series"]["train/value_loss"] == {
         "steps": [64, 128, 192],
         "values": [1.5, 0.5, 0.25],
         "points": full,
+        "final": None,
+        "area": None,
     }
     assert body["series"]["rollout/episode_return"] == {
         "steps": [64, 128],
         "values": [20.0, 25.0],
         "points": full,
+        "final": None,
+        "area": None,
     }
     assert body["series"]["episode/return"] == {
         "steps": [30, 100],
         "values": [30.0, 70.0],
         "points": full,
+        "final": None,
+        "area": None,
     }
     assert body["series"]["episode/length"] == {
         "steps": [30, 100],
         "values": [30.0, 70.0],
         "points": full,
+        "final": None,
+        "area": None,
     }
     assert body["last_step"] == 192
 

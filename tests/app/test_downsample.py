@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
-from app.downsample import min_max_reduce
+from app.downsample import final_value, min_max_reduce, normalized_area_under_curve
 
 
 def bucket_extremes(values, max_points):
@@ -50,3 +50,43 @@ def test_nonsense_is_refused_with_the_reason():
         min_max_reduce([1, 2, 3, 4, 5], [0.0] * 5, 3)
     with pytest.raises(ValueError, match="5 steps but 4 values"):
         min_max_reduce([1, 2, 3, 4, 5], [0.0] * 4, 4)
+
+
+def reference_reduce(values, max_points):
+    """The kept indices, bucket by bucket in Python: the first lowest and the first highest finite point."""
+    inner = np.asarray(values[1:-1], dtype=float)
+    edges = np.linspace(0, inner.size, (max_points - 2) // 2 + 1).round().astype(int)
+    keep = {0, len(values) - 1}
+    for a, b in itertools.pairwise(edges):
+        chunk = inner[a:b]
+        finite = np.flatnonzero(np.isfinite(chunk))
+        if not finite.size:
+            keep.add(1 + a)
+            continue
+        keep.add(1 + a + int(finite[np.argmin(chunk[finite])]))
+        keep.add(1 + a + int(finite[np.argmax(chunk[finite])]))
+    return sorted(keep)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_reduction_is_the_bucket_by_bucket_one_with_ties_and_missing_values(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(50, 5000))
+    values = rng.integers(0, 6, size=n).astype(float)  # few distinct values: many ties
+    values[rng.random(n) < 0.2] = np.nan
+    values[10:40] = np.nan  # whole buckets with no finite value
+    steps = np.arange(n) * 64
+    max_points = int(rng.integers(4, n))
+    drawn_steps, _ = min_max_reduce(steps, values, max_points)
+    assert drawn_steps == [int(steps[i]) for i in reference_reduce(values, max_points)]
+
+
+def test_the_summaries_are_the_mean_of_the_last_values_and_the_average_height():
+    steps = np.array([0, 10, 20, 40])
+    values = np.array([1.0, 3.0, np.nan, 5.0])
+    assert final_value(values, 2) == 4.0 and final_value(values, 10) == 3.0
+    # Trapezoids over the finite points: (0,1)-(10,3) and (10,3)-(40,5), over 40 steps.
+    assert normalized_area_under_curve(steps, values) == (10 * 2 + 30 * 4) / 40
+    assert normalized_area_under_curve(steps[:1], values[:1]) == 1.0
+    assert final_value(values[2:3], 5) is None
+    assert normalized_area_under_curve(steps[2:3], values[2:3]) is None

@@ -1,10 +1,12 @@
-"""A long run's page draws a display-resolution reduction first, then every point (issue 17's first paint)."""
+"""A long run's page draws a display-resolution reduction first, then every point (issue 17's first paint);
+the compare page draws reductions, tabulates the server's exact numbers, and loads every point on a zoom."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 import pytest
 from playwright.sync_api import Page, Route
 from sqlalchemy.orm import Session
@@ -71,6 +73,71 @@ def test_a_long_runs_page_draws_a_reduction_first_then_every_point(
         held[0].continue_()
         page.wait_for_function(
             f"() => document.querySelector('[data-chart=\"return\"] .chart').dataset.points === '{ITERATIONS}'",
+            timeout=30_000,
+        )
+        assert console.errors == [], console.errors
+
+
+def test_the_compare_page_draws_reductions_tabulates_exact_numbers_and_zoom_loads_every_point(
+    make_settings: Callable[..., Settings],
+    make_live_server: Any,
+    idle_runner: Any,
+    make_page: Callable[[], Page],
+    console: Any,
+) -> None:
+    settings = make_settings()
+    with make_live_server(settings, idle_runner) as server:
+        runs = [post_run(server.url) for _ in range(2)]
+        engine = make_engine(settings.database_url)
+        returns = {}
+        with Session(engine) as session, session.begin():
+            for k, run in enumerate(runs):
+                returns[run["id"]] = [jagged_return(i) + 50 * k for i in range(1, ITERATIONS + 1)]
+                for i, value in enumerate(returns[run["id"]], start=1):
+                    event = core.Metrics(
+                        iteration=i, env_steps=64 * i, values={"rollout/episode_return": value}
+                    )
+                    record_metrics(session=session, run_id=run["id"], event=event)
+        engine.dispose()
+        steps = 64 * np.arange(1, ITERATIONS + 1)
+
+        page = make_page()
+        ids = ",".join(str(run["id"]) for run in runs)
+        page.goto(f"{server.url}/#/compare?runs={ids}&metric=rollout/episode_return")
+        chart = page.locator(".chart").first
+        drawn = wait_until(lambda: int(chart.get_attribute("data-points") or 0), timeout=30)
+        assert 0 < drawn < ITERATIONS  # the reductions' steps, not every iteration's
+        for run in runs:
+            cells = page.locator(
+                "tr", has=page.get_by_role("link", name=f"Run {run['id']}", exact=True)
+            )
+            numbers = cells.locator("td.numeric")
+            wait_until(lambda numbers=numbers: numbers.count() == 3, timeout=30)
+            points, final, auc = (numbers.nth(i).inner_text() for i in range(3))
+            values = np.array(returns[run["id"]])
+            exact_final = values[-10:].mean()
+            exact_auc = np.sum(np.diff(steps) * (values[1:] + values[:-1]) / 2) / (
+                steps[-1] - steps[0]
+            )
+            assert points == str(ITERATIONS)
+            assert float(final) == pytest.approx(exact_final, rel=5e-4)
+            assert float(auc) == pytest.approx(exact_auc, rel=5e-4)
+            # What the reduction alone would have tabulated is visibly off: the server's numbers are used.
+            reduced = server.get_json(
+                f"/api/runs/{run['id']}/metrics?keys=rollout/episode_return&max_points=512"
+            )["series"]["rollout/episode_return"]["values"]
+            assert abs(np.mean(reduced[-10:]) - exact_final) > 0.01 * exact_final
+
+        # Zooming into the reduction loads every point.
+        box = page.locator(".u-over").first.bounding_box()
+        assert box is not None
+        y = box["y"] + box["height"] / 2
+        page.mouse.move(box["x"] + 0.4 * box["width"], y)
+        page.mouse.down()
+        page.mouse.move(box["x"] + 0.6 * box["width"], y, steps=5)
+        page.mouse.up()
+        page.wait_for_function(
+            f"() => document.querySelector('.chart').dataset.points === '{ITERATIONS}'",
             timeout=30_000,
         )
         assert console.errors == [], console.errors

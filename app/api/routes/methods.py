@@ -1,4 +1,5 @@
 import dataclasses
+import functools
 
 from fastapi import APIRouter
 
@@ -18,6 +19,12 @@ def read_methods() -> MethodsPublic:
 
     A run's ``config`` takes any of these names, flat: ``{"learning_rate": 1e-3, "num_steps": 1024}``.
     """
+    return _methods()
+
+
+@functools.cache
+def _methods() -> MethodsPublic:
+    """Built once: the methods are the process's (``core.METHODS``), and every page asks for them."""
     methods = [
         MethodPublic(
             id=spec.id,

@@ -13,6 +13,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
@@ -39,7 +40,7 @@ from app.db.crud.driver import runs_version
 from app.db.crud.runs import NewRun
 from app.db.engine import read_only
 from app.db.models import ACTIVE_STATUSES
-from app.downsample import min_max_reduce
+from app.downsample import final_value, min_max_reduce, normalized_area_under_curve
 from app.run_config import AcceptedRun, validate_run_request
 from app.run_summary import planned_steps
 from app.schemas import (
@@ -58,6 +59,7 @@ from app.schemas import (
     ValidationErrorBody,
     VerdictBands,
 )
+from app.series_cache import SeriesCache
 
 logger = logging.getLogger(__name__)
 
@@ -214,6 +216,13 @@ class RunListCache:
             raise
         finally:
             del self._building[key]
+
+
+async def get_series_cache(request: Request) -> SeriesCache:
+    return request.app.state.series_cache
+
+
+SeriesCacheDep = Annotated[SeriesCache, Depends(get_series_cache)]
 
 
 async def get_run_list_cache(request: Request) -> RunListCache:
@@ -402,6 +411,7 @@ def _parse_keys(keys: str | None) -> list[str] | None:
 def read_run_metrics(
     run_id: RunId,
     session: ReadSessionDep,
+    cache: SeriesCacheDep,
     keys: Annotated[
         str | None,
         Query(
@@ -426,6 +436,16 @@ def read_run_metrics(
             "a chart). Default: full resolution.",
         ),
     ] = None,
+    final_points: Annotated[
+        int | None,
+        Query(
+            ge=1,
+            le=MAX_ROW_NUMBER,
+            description="Also give each series' final value (the mean of its last final_points values) "
+            "and its area under the curve per step, both at full resolution (of the points after "
+            "``after``), so that a reduced series still tabulates exactly.",
+        ),
+    ] = None,
 ) -> MetricsPublic:
     """Series by key: ``{"series": {key: {"steps": [...], "values": [...]}}}``, full resolution unless
     ``max_points`` asks for a reduction (a reduced series says how many points it has in ``points``).
@@ -433,22 +453,38 @@ def read_run_metrics(
     Steps are env steps. Besides core's metric keys, ``episode/return`` and ``episode/length`` hold one point
     per finished episode (its true primary return), at the env steps when it ended.
     """
+    wanted = _parse_keys(keys)
     with session.begin():
-        run_or_404(session, run_id)
-        series = metric_store.read_metric_series(
-            session=session, run_id=run_id, keys=_parse_keys(keys), after=after
-        )
-    last_step = max((steps[-1] for steps, _ in series.values() if steps), default=None)
-    public = {}
-    for key, (steps, values) in series.items():
-        if max_points is not None and len(steps) > max_points:
-            drawn_steps, drawn_values = min_max_reduce(steps, values, max_points)
-            public[key] = MetricSeries.model_construct(
-                steps=drawn_steps, values=drawn_values, points=len(steps)
-            )
+        run = run_or_404(session, run_id)
+        if wanted is None:  # every key: a script's export, not a page's (pages name their keys)
+            series = {
+                key: (np.asarray(steps, dtype=np.int64), np.asarray(values, dtype=np.float64))
+                for key, (steps, values) in metric_store.read_metric_series(
+                    session=session, run_id=run_id
+                ).items()
+            }
         else:
-            public[key] = MetricSeries.model_construct(steps=steps, values=values, points=None)
-    return MetricsPublic.model_construct(series=public, last_step=last_step)
+            series = cache.read(session=session, run=run, keys=wanted)
+    public = {}
+    for key, (all_steps, all_values) in series.items():
+        start = 0 if after is None else int(np.searchsorted(all_steps, after, side="right"))
+        steps, values = all_steps[start:], all_values[start:]
+        if not steps.size:
+            continue
+        if max_points is not None and steps.size > max_points:
+            drawn_steps, drawn_values = min_max_reduce(steps, values, max_points)
+            points = int(steps.size)
+        else:
+            drawn_steps, drawn_values, points = steps.tolist(), values.tolist(), None
+        public[key] = MetricSeries.model_construct(
+            steps=drawn_steps,
+            values=drawn_values,
+            points=points,
+            final=None if final_points is None else final_value(values, final_points),
+            area=None if final_points is None else normalized_area_under_curve(steps, values),
+        )
+    last_step = max((s.steps[-1] for s in public.values()), default=None)
+    return MetricsPublic.model_construct(series=dict(sorted(public.items())), last_step=last_step)
 
 
 @router.get(
@@ -483,7 +519,9 @@ def read_run_metrics_csv(run_id: RunId, session: ReadSessionDep) -> StreamingRes
 
 
 @router.get("/{run_id}/helper-weights", responses=_NOT_FOUND_RESPONSE)
-def read_run_helper_weights(run_id: RunId, session: ReadSessionDep) -> HelperWeightsPublic:
+def read_run_helper_weights(
+    run_id: RunId, session: ReadSessionDep, cache: SeriesCacheDep
+) -> HelperWeightsPublic:
     """Per helper, the learned weight z over training (mean, std, 10th and 90th percentile, fraction flipped)
     and the verdict so far: keep, fade or flip, with its 95% interval and confidence.
 
@@ -493,7 +531,14 @@ def read_run_helper_weights(run_id: RunId, session: ReadSessionDep) -> HelperWei
     """
     with session.begin():
         run = run_or_404(session, run_id)
-        helpers = metric_store.read_helper_weights(session=session, run=run)
+        helpers = metric_store.read_helper_weights(
+            session=session,
+            run=run,
+            read_series=lambda keys: {
+                key: (steps.tolist(), values.tolist())
+                for key, (steps, values) in cache.read(session=session, run=run, keys=keys).items()
+            },
+        )
         final = run.status not in ACTIVE_STATUSES
         method = core.METHODS.get(run.method)
     return HelperWeightsPublic(

@@ -7,10 +7,12 @@ points refer to them by id.
 from __future__ import annotations
 
 import bisect
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from operator import itemgetter
 from typing import Any
 
+import numpy as np
+import numpy.typing as npt
 from sqlalchemy import insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
@@ -91,6 +93,64 @@ def _metric_columns(
     return dict(sorted(series.items()))
 
 
+SeriesArrays = tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]
+"""A series as arrays: steps and values, in step order."""
+
+
+def read_metric_arrays(
+    *, session: Session, run_id: int, keys: Sequence[str], after: int | None
+) -> dict[str, SeriesArrays]:
+    """The points of the wanted metric keys with step > ``after`` (all when None), in one query, as arrays;
+    keys without such points are left out."""
+    names = dict(
+        session.execute(select(MetricKey.id, MetricKey.name).where(MetricKey.name.in_(keys))).all()
+    )
+    if not names:
+        return {}
+    query = select(MetricPoint.key_id, MetricPoint.step, MetricPoint.value).where(
+        MetricPoint.run_id == run_id, MetricPoint.key_id.in_(list(names))
+    )
+    if after is not None:
+        query = query.where(MetricPoint.step > after)
+    rows = fetch_tuples(session, query.order_by(MetricPoint.key_id, MetricPoint.step))
+    count = len(rows)
+    key_ids = np.fromiter(map(itemgetter(0), rows), dtype=np.int64, count=count)
+    steps = np.fromiter(map(itemgetter(1), rows), dtype=np.int64, count=count)
+    values = np.fromiter(map(itemgetter(2), rows), dtype=np.float64, count=count)
+    present = np.unique(key_ids)  # rows are sorted by key id: each key is one slice
+    starts = np.searchsorted(key_ids, present, side="left")
+    ends = np.searchsorted(key_ids, present, side="right")
+    return {
+        names[int(key_id)]: (steps[start:end], values[start:end])
+        for key_id, start, end in zip(present, starts, ends, strict=True)
+    }
+
+
+def read_episode_arrays(
+    *, session: Session, run_id: int, after_number: int | None
+) -> tuple[
+    npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.float64]
+]:
+    """The run's episodes numbered after ``after_number`` (all when None), in order: their numbers, the env
+    steps when each ended, their returns and their lengths."""
+    query = select(
+        EpisodePoint.number,
+        EpisodePoint.env_steps,
+        EpisodePoint.episode_return,
+        EpisodePoint.length,
+    ).where(EpisodePoint.run_id == run_id)
+    if after_number is not None:
+        query = query.where(EpisodePoint.number > after_number)
+    rows = fetch_tuples(session, query.order_by(EpisodePoint.number))
+    count = len(rows)
+    return (
+        np.fromiter(map(itemgetter(0), rows), dtype=np.int64, count=count),
+        np.fromiter(map(itemgetter(1), rows), dtype=np.int64, count=count),
+        np.fromiter(map(itemgetter(2), rows), dtype=np.float64, count=count),
+        np.fromiter(map(itemgetter(3), rows), dtype=np.float64, count=count),
+    )
+
+
 def read_metric_series(
     *,
     session: Session,
@@ -133,12 +193,24 @@ def iter_metric_rows(*, session: Session, run_id: int) -> Iterator[tuple[str, in
         yield from ((key, step, value) for step, value in zip(steps, values, strict=True))
 
 
-def read_helper_weights(*, session: Session, run: Run) -> list[dict[str, Any]]:
+def read_helper_weights(
+    *,
+    session: Session,
+    run: Run,
+    read_series: Callable[[list[str]], Mapping[str, tuple[Sequence[int], Sequence[float]]]]
+    | None = None,
+) -> list[dict[str, Any]]:
     """Per helper of the run: steps, the weight statistics at each (None where one was not reported) and the
-    verdict so far (``core.helper_verdict``; None until two outer steps were logged)."""
+    verdict so far (``core.helper_verdict``; None until two outer steps were logged).
+
+    ``read_series(keys)`` reads the series (default: from the store, in ``session``)."""
     names = [h["name"] for h in run.helpers]
     keys = [f"{key}/{name}" for name in names for key in HELPER_WEIGHT_KEYS.values()]
-    series = read_metric_series(session=session, run_id=run.id, keys=keys)
+    series = (
+        read_metric_series(session=session, run_id=run.id, keys=keys)
+        if read_series is None
+        else read_series(keys)
+    )
     result = []
     for name in names:
         by_stat = {

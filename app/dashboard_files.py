@@ -1,0 +1,134 @@
+"""The dashboard's static files, served from memory.
+
+A page load asks for some twenty small modules at once. Starlette's ``StaticFiles`` answers each through
+several thread-pool hops (a stat, an open, chunked reads), which on a busy 2-core machine costs 10-15 ms a file
+and a third of a second for the page; these answers are a dictionary lookup. Each file is read once, and read
+again when its modification time changes, so an edited file is served as edited (a new file needs a restart).
+Browsers revalidate every load (``Cache-Control: no-cache``) and get ``304 Not Modified`` for what they hold,
+so an upgraded dashboard is never mixed with a cached older module.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import mimetypes
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from starlette.datastructures import Headers
+from starlette.responses import PlainTextResponse, Response
+from starlette.types import Receive, Scope, Send
+
+INDEX = "index.html"
+TYPES = {".js": "text/javascript; charset=utf-8", ".css": "text/css; charset=utf-8"}
+"""Content types that must not depend on the machine's mime database (modules need a JavaScript type)."""
+
+
+@dataclass(frozen=True)
+class _File:
+    body: bytes
+    mtime_ns: int
+    content_type: str
+    etag: str
+
+
+class DashboardFiles:
+    """An ASGI app serving every file under ``directory`` (as found at start) at its relative path; a folder's
+    path serves its ``index.html``. Only GET and HEAD (405 for a file's other methods, 404 for other paths)."""
+
+    def __init__(self, directory: Path) -> None:
+        self.directory = directory
+        self._paths = {
+            path.relative_to(directory).as_posix(): path
+            for path in sorted(directory.rglob("*"))
+            if path.is_file()
+        }
+        self._files: dict[str, _File] = {}
+        self._operations: list[tuple[re.Pattern[str], bool, set[str]]] | None = None
+
+    def _documented_methods(self, scope: Scope) -> list[str]:
+        """The methods the app's OpenAPI document gives this path (none: not an API path); HEAD with GET."""
+        if self._operations is None:
+            schema = scope["app"].openapi() if hasattr(scope.get("app"), "openapi") else {}
+            self._operations = [
+                (
+                    _template_pattern(template),
+                    "{" not in template,
+                    {method.upper() for method in operations},
+                )
+                for template, operations in schema.get("paths", {}).items()
+            ]
+        matches = [
+            (literal, operations)
+            for pattern, literal, operations in self._operations
+            if pattern.fullmatch(scope["path"])
+        ]
+        # As OpenAPI matches: a path without parameters before the templates it also fits.
+        if any(literal for literal, _ in matches):
+            matches = [match for match in matches if match[0]]
+        methods = {method for _, operations in matches for method in operations}
+        return sorted(methods | ({"HEAD"} if "GET" in methods else set()))
+
+    def _load(self, name: str) -> _File | None:
+        path = self._paths.get(name)
+        if path is None:
+            return None
+        try:
+            mtime_ns = os.stat(path).st_mtime_ns
+        except OSError:
+            return None
+        cached = self._files.get(name)
+        if cached is not None and cached.mtime_ns == mtime_ns:
+            return cached
+        body = path.read_bytes()
+        content_type = TYPES.get(path.suffix) or (
+            mimetypes.guess_type(path.name)[0] or "application/octet-stream"
+        )
+        loaded = _File(body, mtime_ns, content_type, f'"{hashlib.sha1(body).hexdigest()}"')
+        self._files[name] = loaded
+        return loaded
+
+    def _resolve(self, url_path: str) -> _File | None:
+        name = url_path.lstrip("/")
+        if name == "" or name.endswith("/"):
+            name += INDEX
+        return self._load(name) or self._load(f"{name}/{INDEX}")
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        assert scope["type"] == "http"  # mounted under FastAPI: websockets never reach here
+        path, root = scope["path"], scope.get("root_path", "")
+        found = self._resolve(path[len(root) :] if path.startswith(root) else path)
+        response: Response
+        if found is None:
+            # Mounted at / after the API, this also receives an API path asked with a method it lacks.
+            allowed = self._documented_methods(scope)
+            response = (
+                PlainTextResponse(
+                    "Method Not Allowed", status_code=405, headers={"Allow": ", ".join(allowed)}
+                )
+                if allowed
+                else PlainTextResponse("Not Found", status_code=404)
+            )
+        elif scope["method"] not in ("GET", "HEAD"):
+            response = PlainTextResponse(
+                "Method Not Allowed", status_code=405, headers={"Allow": "GET, HEAD"}
+            )
+        else:
+            headers = {"ETag": found.etag, "Cache-Control": "no-cache"}
+            if Headers(scope=scope).get("if-none-match") == found.etag:
+                response = Response(status_code=304, headers=headers)
+            else:
+                response = Response(
+                    found.body if scope["method"] == "GET" else b"",
+                    media_type=found.content_type,
+                    headers={**headers, "Content-Length": str(len(found.body))},
+                )
+        await response(scope, receive, send)
+
+
+def _template_pattern(template: str) -> re.Pattern[str]:
+    """``/api/runs/{run_id}`` as a pattern of the concrete paths it names."""
+    parts = re.split(r"\{[^}/]+\}", template)
+    return re.compile("[^/]+".join(re.escape(part) for part in parts))
