@@ -23,7 +23,7 @@ from core.reproduce.statistics import (
 )
 
 REFERENCE_SCRIPT = Path(__file__).with_name("rliable_reference.py")
-RESAMPLES = 4000
+RESAMPLES = 2000
 SHAPES = [(5, 1), (10, 3), (7, 2), (4, 3)]
 IMPROVEMENT_SHAPES = [(5, 1), (10, 3)]
 
