@@ -13,12 +13,12 @@ from __future__ import annotations
 import hashlib
 import mimetypes
 import os
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
 from starlette.datastructures import Headers
-from starlette.responses import PlainTextResponse, Response
+from starlette.exceptions import HTTPException
+from starlette.responses import Response
 from starlette.types import Receive, Scope, Send
 
 INDEX = "index.html"
@@ -46,30 +46,6 @@ class DashboardFiles:
             if path.is_file()
         }
         self._files: dict[str, _File] = {}
-        self._operations: list[tuple[re.Pattern[str], bool, set[str]]] | None = None
-
-    def _documented_methods(self, scope: Scope) -> list[str]:
-        """The methods the app's OpenAPI document gives this path (none: not an API path); HEAD with GET."""
-        if self._operations is None:
-            schema = scope["app"].openapi() if hasattr(scope.get("app"), "openapi") else {}
-            self._operations = [
-                (
-                    _template_pattern(template),
-                    "{" not in template,
-                    {method.upper() for method in operations},
-                )
-                for template, operations in schema.get("paths", {}).items()
-            ]
-        matches = [
-            (literal, operations)
-            for pattern, literal, operations in self._operations
-            if pattern.fullmatch(scope["path"])
-        ]
-        # As OpenAPI matches: a path without parameters before the templates it also fits.
-        if any(literal for literal, _ in matches):
-            matches = [match for match in matches if match[0]]
-        methods = {method for _, operations in matches for method in operations}
-        return sorted(methods | ({"HEAD"} if "GET" in methods else set()))
 
     def _load(self, name: str) -> _File | None:
         path = self._paths.get(name)
@@ -100,35 +76,18 @@ class DashboardFiles:
         assert scope["type"] == "http"  # mounted under FastAPI: websockets never reach here
         path, root = scope["path"], scope.get("root_path", "")
         found = self._resolve(path[len(root) :] if path.startswith(root) else path)
-        response: Response
         if found is None:
-            # Mounted at / after the API, this also receives an API path asked with a method it lacks.
-            allowed = self._documented_methods(scope)
-            response = (
-                PlainTextResponse(
-                    "Method Not Allowed", status_code=405, headers={"Allow": ", ".join(allowed)}
-                )
-                if allowed
-                else PlainTextResponse("Not Found", status_code=404)
-            )
-        elif scope["method"] not in ("GET", "HEAD"):
-            response = PlainTextResponse(
-                "Method Not Allowed", status_code=405, headers={"Allow": "GET, HEAD"}
-            )
+            # The app's handler turns this into a 405 where the path is an API path asked with another method.
+            raise HTTPException(status_code=404)
+        if scope["method"] not in ("GET", "HEAD"):
+            raise HTTPException(status_code=405, headers={"Allow": "GET, HEAD"})
+        headers = {"ETag": found.etag, "Cache-Control": "no-cache"}
+        if Headers(scope=scope).get("if-none-match") == found.etag:
+            response = Response(status_code=304, headers=headers)
         else:
-            headers = {"ETag": found.etag, "Cache-Control": "no-cache"}
-            if Headers(scope=scope).get("if-none-match") == found.etag:
-                response = Response(status_code=304, headers=headers)
-            else:
-                response = Response(
-                    found.body if scope["method"] == "GET" else b"",
-                    media_type=found.content_type,
-                    headers={**headers, "Content-Length": str(len(found.body))},
-                )
+            response = Response(
+                found.body if scope["method"] == "GET" else b"",
+                media_type=found.content_type,
+                headers={**headers, "Content-Length": str(len(found.body))},
+            )
         await response(scope, receive, send)
-
-
-def _template_pattern(template: str) -> re.Pattern[str]:
-    """``/api/runs/{run_id}`` as a pattern of the concrete paths it names."""
-    parts = re.split(r"\{[^}/]+\}", template)
-    return re.compile("[^/]+".join(re.escape(part) for part in parts))

@@ -42,9 +42,9 @@ const VERDICT_REFRESH_MS = 10000;
 
 /**
  * A run's series as the page holds it: `total` points at full resolution; `reduced` when the server sent a
- * reduction of them, and then its exact
- * `final` value and `area` per step (undefined: the page computes them from the points it has; null: the server
- * found no finite value; a reduced series whose summary went stale is reloaded, see reloadRun).
+ * reduction of them, and then the server's exact `final` value and `area` per step (undefined: the page
+ * computes them from the points it has; null: no finite value). A reduced series whose summary went stale is
+ * reloaded (see reloadRun).
  */
 function seriesState(s) {
   if (!s) return { steps: [], values: [], reduced: false, total: 0, final: undefined, area: undefined };

@@ -11,8 +11,7 @@ from starlette.applications import Starlette
 from starlette.routing import Mount
 
 from app.dashboard_files import DashboardFiles
-from app.main import create_app, find_frontend_dir
-from tests.service_fixtures import FakeRunner, service_settings
+from app.main import find_frontend_dir
 
 with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message=".*starlette.testclient.*")
@@ -66,21 +65,13 @@ def test_folders_serve_their_index_and_what_is_missing_or_outside_is_404(site: P
         assert client.get(missing).status_code == 404, missing
     refused = client.post("/app.js")
     assert refused.status_code == 405 and refused.headers["allow"] == "GET, HEAD"
-    assert client.options("/nope").status_code == 404  # a path nothing serves
+    assert (
+        client.options("/nope").status_code == 404
+    )  # a path nothing serves (API paths: test_api_contract)
     head = client.head("/app.js")
     assert (
         head.status_code == 200 and head.content == b"" and head.headers["content-length"] == "20"
     )
-
-
-def test_an_api_path_asked_with_a_method_it_lacks_is_405_naming_the_methods_it_takes(
-    tmp_path: Path,
-):
-    client = TestClient(create_app(service_settings(tmp_path), runner=FakeRunner()))
-    for method in ("OPTIONS", "TRACE", "PUT"):
-        refused = client.request(method, "/api/runs")
-        assert refused.status_code == 405 and refused.headers["allow"] == "GET, HEAD, POST", method
-    assert client.request("OPTIONS", "/api/runs/estimate").headers["allow"] == "POST"
 
 
 def test_browsers_revalidate_and_an_edited_file_is_served_as_edited(site: Path):

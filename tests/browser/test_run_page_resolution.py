@@ -24,8 +24,23 @@ ITERATIONS = 6_000
 """More than the first paint asks for at a laptop's width (2 points per pixel column of the window)."""
 
 
+ITERATION_NUMBERS = range(1, ITERATIONS + 1)
+
+
 def jagged_return(iteration: int) -> float:
     return 400.0 if iteration == 3_000 else float((iteration * 7919) % 200)
+
+
+def record_returns(database_url: str, run_id: int, returns: list[float]) -> None:
+    """``returns[i - 1]`` as iteration i's primary return, at 64 env steps an iteration."""
+    engine = make_engine(database_url)
+    with Session(engine) as session, session.begin():
+        for i, value in enumerate(returns, start=1):
+            event = core.Metrics(
+                iteration=i, env_steps=64 * i, values={"rollout/episode_return": value}
+            )
+            record_metrics(session=session, run_id=run_id, event=event)
+    engine.dispose()
 
 
 def test_a_long_runs_page_draws_a_reduction_first_then_every_point(
@@ -38,16 +53,9 @@ def test_a_long_runs_page_draws_a_reduction_first_then_every_point(
     settings = make_settings()
     with make_live_server(settings, idle_runner) as server:
         run = post_run(server.url)
-        engine = make_engine(settings.database_url)
-        with Session(engine) as session, session.begin():
-            for i in range(1, ITERATIONS + 1):
-                event = core.Metrics(
-                    iteration=i,
-                    env_steps=64 * i,
-                    values={"rollout/episode_return": jagged_return(i)},
-                )
-                record_metrics(session=session, run_id=run["id"], event=event)
-        engine.dispose()
+        record_returns(
+            settings.database_url, run["id"], [jagged_return(i) for i in ITERATION_NUMBERS]
+        )
 
         page = make_page()
         asked: list[str] = []
@@ -88,17 +96,10 @@ def test_the_compare_page_draws_reductions_tabulates_exact_numbers_and_zoom_load
     settings = make_settings()
     with make_live_server(settings, idle_runner) as server:
         runs = [post_run(server.url) for _ in range(2)]
-        engine = make_engine(settings.database_url)
         returns = {}
-        with Session(engine) as session, session.begin():
-            for k, run in enumerate(runs):
-                returns[run["id"]] = [jagged_return(i) + 50 * k for i in range(1, ITERATIONS + 1)]
-                for i, value in enumerate(returns[run["id"]], start=1):
-                    event = core.Metrics(
-                        iteration=i, env_steps=64 * i, values={"rollout/episode_return": value}
-                    )
-                    record_metrics(session=session, run_id=run["id"], event=event)
-        engine.dispose()
+        for k, run in enumerate(runs):
+            returns[run["id"]] = [jagged_return(i) + 50 * k for i in ITERATION_NUMBERS]
+            record_returns(settings.database_url, run["id"], returns[run["id"]])
         steps = 64 * np.arange(1, ITERATIONS + 1)
 
         page = make_page()
