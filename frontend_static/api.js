@@ -235,10 +235,11 @@ export function runMetricsCsvUrl(runId) {
 
 /**
  * GET /api/runs/{id}/helper-weights -> {"helpers": [{name, steps, mean, std, p10, p90, flipped_fraction,
- * verdict: {verdict, weight, interval, confidence, window_start_step, iterations} | null}], "bands", "final"}
+ * verdict: {verdict, weight, interval, confidence, window_start_step, iterations} | null}], "bands", "final"}.
+ * `series: false`: the verdicts only (the series lists come back empty).
  */
-export function getHelperWeights(runId, options) {
-  return request("GET", `/api/runs/${runId}/helper-weights`, options);
+export function getHelperWeights(runId, { series, ...options } = {}) {
+  return request("GET", `/api/runs/${runId}/helper-weights`, { ...options, params: { series } });
 }
 
 /**

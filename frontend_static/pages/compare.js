@@ -165,7 +165,7 @@ class ComparePage {
   /** Every run's helper verdicts (GET /api/runs/{id}/helper-weights), for the per-group verdict table. */
   async loadVerdicts() {
     const withHelpers = this.runs.filter((run) => run.helpers.length);
-    const results = await Promise.all(withHelpers.map((run) => getHelperWeights(run.id).catch(() => null)));
+    const results = await Promise.all(withHelpers.map((run) => getHelperWeights(run.id, { series: false }).catch(() => null)));
     if (this.destroyed) return;
     withHelpers.forEach((run, i) => {
       const result = results[i];

@@ -507,6 +507,19 @@ def test_helper_weights_come_from_the_per_helper_keys(client, session_factory):
     assert response["final"] is False  # the run is queued
     assert response["learns_helper_weights"] is (body["method"] in ("implicit", "bipars"))
 
+    # series=false: the same verdicts, without the series (what the compare page tabulates).
+    verdicts_only = client.get(
+        f"/api/runs/{run['id']}/helper-weights", params={"series": "false"}
+    ).json()
+    assert [h["verdict"] for h in verdicts_only["helpers"]] == [verdict, None]
+    for helper in verdicts_only["helpers"]:
+        assert all(
+            helper[k] == [] for k in ("steps", "mean", "std", "p10", "p90", "flipped_fraction")
+        )
+    assert {k: v for k, v in verdicts_only.items() if k != "helpers"} == {
+        k: v for k, v in response.items() if k != "helpers"
+    }
+
 
 def test_the_verdict_reads_the_last_quarter_with_a_bootstrap_interval(client, session_factory):
     run = client.post("/api/runs", json=run_body()).json()

@@ -520,7 +520,16 @@ def read_run_metrics_csv(run_id: RunId, session: ReadSessionDep) -> StreamingRes
 
 @router.get("/{run_id}/helper-weights", responses=_NOT_FOUND_RESPONSE)
 def read_run_helper_weights(
-    run_id: RunId, session: ReadSessionDep, cache: SeriesCacheDep
+    run_id: RunId,
+    session: ReadSessionDep,
+    cache: SeriesCacheDep,
+    series: Annotated[
+        bool,
+        Query(
+            description="false: only the verdicts (each helper's series lists come back empty), for a "
+            "page that tabulates many runs' verdicts."
+        ),
+    ] = True,
 ) -> HelperWeightsPublic:
     """Per helper, the learned weight z over training (mean, std, 10th and 90th percentile, fraction flipped)
     and the verdict so far: keep, fade or flip, with its 95% interval and confidence.
@@ -544,7 +553,7 @@ def read_run_helper_weights(
     return HelperWeightsPublic(
         helpers=[
             HelperWeightSeries(
-                **{k: v for k, v in h.items() if k != "verdict"},
+                **_helper_series_fields(h, with_series=series),
                 verdict=HelperVerdictPublic.model_validate(h["verdict"]) if h["verdict"] else None,
             )
             for h in helpers
@@ -558,3 +567,12 @@ def read_run_helper_weights(
         learns_helper_weights=method is not None and method.learns_helper_weights,
         fixed_helper_weight=method.fixed_helper_weight if method is not None else None,
     )
+
+
+def _helper_series_fields(helper: dict[str, Any], *, with_series: bool) -> dict[str, Any]:
+    """A helper's name and series as read (or empty series: the verdicts were asked for alone)."""
+    return {
+        key: value if with_series or key == "name" else []
+        for key, value in helper.items()
+        if key != "verdict"
+    }
