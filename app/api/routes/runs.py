@@ -457,12 +457,7 @@ def read_run_metrics(
     with session.begin():
         run = run_or_404(session, run_id)
         if wanted is None:  # every key: a script's export, not a page's (pages name their keys)
-            series = {
-                key: (np.asarray(steps, dtype=np.int64), np.asarray(values, dtype=np.float64))
-                for key, (steps, values) in metric_store.read_metric_series(
-                    session=session, run_id=run_id
-                ).items()
-            }
+            series = metric_store.read_series_arrays(session=session, run_id=run_id)
         else:
             series = cache.read(session=session, run=run, keys=wanted)
     public = {}

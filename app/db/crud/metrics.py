@@ -6,7 +6,6 @@ points refer to them by id.
 
 from __future__ import annotations
 
-import bisect
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from operator import itemgetter
 from typing import Any
@@ -62,10 +61,15 @@ def metric_key_ids(
     return {name: cache[name] for name in names}
 
 
-def _metric_columns(
+SeriesArrays = tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]
+"""A series as arrays: steps and values, in step order."""
+
+
+def read_metric_arrays(
     *, session: Session, run_id: int, keys: Sequence[str] | None, after: int | None
-) -> dict[str, tuple[list[int], list[float]]]:
-    """Series of the wanted metric keys (all when None), read in one query and split by key."""
+) -> dict[str, SeriesArrays]:
+    """The points of the wanted metric keys (every key when None) with step > ``after`` (all when None), in
+    one query, as arrays; keys without such points are left out."""
     names_query = select(MetricKey.id, MetricKey.name)
     if keys is not None:
         names_query = names_query.where(MetricKey.name.in_(keys))
@@ -77,39 +81,6 @@ def _metric_columns(
     )
     if keys is not None:
         query = query.where(MetricPoint.key_id.in_(list(names)))
-    if after is not None:
-        query = query.where(MetricPoint.step > after)
-    rows = fetch_tuples(session, query.order_by(MetricPoint.key_id, MetricPoint.step))
-    if not rows:
-        return {}
-    # Columns by C-level maps (zip(*rows) is four times slower); rows are sorted by key id.
-    key_ids = list(map(itemgetter(0), rows))
-    steps = list(map(itemgetter(1), rows))
-    values = list(map(itemgetter(2), rows))
-    series = {}
-    for key_id in sorted(set(key_ids)):
-        start, end = bisect.bisect_left(key_ids, key_id), bisect.bisect_right(key_ids, key_id)
-        series[names[key_id]] = (list(steps[start:end]), list(values[start:end]))
-    return dict(sorted(series.items()))
-
-
-SeriesArrays = tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]
-"""A series as arrays: steps and values, in step order."""
-
-
-def read_metric_arrays(
-    *, session: Session, run_id: int, keys: Sequence[str], after: int | None
-) -> dict[str, SeriesArrays]:
-    """The points of the wanted metric keys with step > ``after`` (all when None), in one query, as arrays;
-    keys without such points are left out."""
-    names = dict(
-        session.execute(select(MetricKey.id, MetricKey.name).where(MetricKey.name.in_(keys))).all()
-    )
-    if not names:
-        return {}
-    query = select(MetricPoint.key_id, MetricPoint.step, MetricPoint.value).where(
-        MetricPoint.run_id == run_id, MetricPoint.key_id.in_(list(names))
-    )
     if after is not None:
         query = query.where(MetricPoint.step > after)
     rows = fetch_tuples(session, query.order_by(MetricPoint.key_id, MetricPoint.step))
@@ -151,6 +122,37 @@ def read_episode_arrays(
     )
 
 
+def read_series_arrays(
+    *,
+    session: Session,
+    run_id: int,
+    keys: Sequence[str] | None = None,
+    after: int | None = None,
+) -> dict[str, SeriesArrays]:
+    """``key -> (steps, values)`` as arrays, in step order, keys sorted; only points with step > ``after``;
+    ``keys=None``: every key and the episode series."""
+    wanted_metric_keys = None if keys is None else [k for k in keys if k not in EPISODE_SERIES]
+    series = (
+        read_metric_arrays(session=session, run_id=run_id, keys=wanted_metric_keys, after=after)
+        if wanted_metric_keys is None or wanted_metric_keys
+        else {}
+    )
+    wanted_episode_series = (
+        EPISODE_SERIES if keys is None else [k for k in keys if k in EPISODE_SERIES]
+    )
+    if wanted_episode_series:
+        _, steps, returns, lengths = read_episode_arrays(
+            session=session, run_id=run_id, after_number=None
+        )
+        if after is not None:
+            newer = steps > after
+            steps, returns, lengths = steps[newer], returns[newer], lengths[newer]
+        if steps.size:
+            by_name = {EPISODE_RETURN_SERIES: returns, EPISODE_LENGTH_SERIES: lengths}
+            series.update({name: (steps, by_name[name]) for name in wanted_episode_series})
+    return dict(sorted(series.items()))
+
+
 def read_metric_series(
     *,
     session: Session,
@@ -158,33 +160,13 @@ def read_metric_series(
     keys: Sequence[str] | None = None,
     after: int | None = None,
 ) -> dict[str, tuple[list[int], list[float]]]:
-    """``key -> (steps, values)`` in step order, keys sorted; ``keys=None``: every key and episode series."""
-    series: dict[str, tuple[list[int], list[float]]] = {}
-    wanted_metric_keys = None if keys is None else [k for k in keys if k not in EPISODE_SERIES]
-    if wanted_metric_keys is None or wanted_metric_keys:
-        series.update(
-            _metric_columns(session=session, run_id=run_id, keys=wanted_metric_keys, after=after)
-        )
-    wanted_episode_series = (
-        EPISODE_SERIES if keys is None else [k for k in keys if k in EPISODE_SERIES]
-    )
-    if wanted_episode_series:
-        query = select(
-            EpisodePoint.env_steps, EpisodePoint.episode_return, EpisodePoint.length
-        ).where(EpisodePoint.run_id == run_id)
-        if after is not None:
-            query = query.where(EpisodePoint.env_steps > after)
-        episodes = session.execute(query.order_by(EpisodePoint.number)).all()
-        if episodes:
-            episode_steps = [e[0] for e in episodes]
-            if EPISODE_RETURN_SERIES in wanted_episode_series:
-                series[EPISODE_RETURN_SERIES] = (episode_steps, [e[1] for e in episodes])
-            if EPISODE_LENGTH_SERIES in wanted_episode_series:
-                series[EPISODE_LENGTH_SERIES] = (
-                    list(episode_steps),
-                    [float(e[2]) for e in episodes],
-                )
-    return series
+    """:func:`read_series_arrays` as lists."""
+    return {
+        key: (steps.tolist(), values.tolist())
+        for key, (steps, values) in read_series_arrays(
+            session=session, run_id=run_id, keys=keys, after=after
+        ).items()
+    }
 
 
 def iter_metric_rows(*, session: Session, run_id: int) -> Iterator[tuple[str, int, float]]:
