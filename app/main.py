@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import functools
 import gc
 import logging
 from collections.abc import AsyncIterator
@@ -16,7 +17,7 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session
 
 import core
-from app.api import api_router
+from app.api import api_router, documented_methods
 from app.api.errors import install_error_handlers
 from app.api.openapi import install_openapi, operation_id
 from app.api.routes.runs import RunListCache
@@ -36,6 +37,20 @@ from app.worker.rollouts import RolloutRunner
 from app.worker.runner import LocalProcessRunner, Runner
 
 logger = logging.getLogger(__name__)
+
+
+@functools.cache
+def freeze_long_lived_objects() -> None:
+    """Move what the process holds at its first start-up out of the garbage collector's view, once.
+
+    Everything imported by then (torch, gymnasium: some 200k objects) lives as long as the process. A full
+    collection walks them all, 100-500 ms here, and lands on whichever request is running; frozen, they are
+    never walked again. Once per process: a second app in the same process (the tests start hundreds) would
+    pay the full collection again and gain nothing, so the objects stay frozen until the process exits.
+    """
+    gc.collect()
+    gc.freeze()
+
 
 FRONTEND_DIRS = (
     Path(__file__).resolve().parent / "frontend_static",
@@ -140,17 +155,12 @@ def create_app(settings: Settings | None = None, *, runner: Runner | None = None
             if settings.viewer
             else None
         )
-        # Everything imported so far (torch, gymnasium: some 200k objects) lives as long as the process. A
-        # full garbage collection walks them all, about 100-200 ms here, and lands on whichever request is
-        # running: freezing them out of the collector's view removes that latency spike.
-        gc.collect()
-        gc.freeze()
+        freeze_long_lived_objects()
         retention = asyncio.create_task(apply_event_retention(engine, settings))
         try:
             yield
         finally:
             retention.cancel()
-            gc.unfreeze()
             app.state.rollout_runner.shutdown()
             if app.state.viewer is not None:
                 app.state.viewer.close()
@@ -166,7 +176,7 @@ def create_app(settings: Settings | None = None, *, runner: Runner | None = None
         generate_unique_id_function=operation_id,
     )
 
-    install_error_handlers(app)
+    install_error_handlers(app, documented_methods())
     app.state.settings = settings
     app.state.run_list_cache = RunListCache()
     app.state.series_cache = SeriesCache(settings.series_cache_mib * 2**20)

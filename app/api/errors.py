@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import re
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 from fastapi import FastAPI, Request, status
@@ -40,23 +41,28 @@ UNAUTHORIZED_RESPONSE: dict[int | str, dict[str, Any]] = {
 }
 
 
-def path_methods(openapi: dict[str, Any]) -> list[tuple[re.Pattern[str], list[str]]]:
-    """Each documented path as a pattern (a ``{parameter}`` is one path segment) with its methods."""
+def path_methods(
+    documented: Mapping[str, Iterable[str]],
+) -> list[tuple[re.Pattern[str], list[str]]]:
+    """Each documented path template as a pattern (a ``{parameter}`` is one path segment) with its methods.
+
+    The first template a path matches wins, as the templates come (``/api/runs/estimate`` before
+    ``/api/runs/{run_id}``)."""
     table = []
-    for template, operations in openapi.get("paths", {}).items():
+    for template, methods in documented.items():
         pattern = re.sub(r"\\{[^}]+\\}", "[^/]+", re.escape(template))
-        table.append((re.compile(f"^{pattern}$"), sorted(method.upper() for method in operations)))
+        table.append((re.compile(f"^{pattern}$"), sorted(method.upper() for method in methods)))
     return table
 
 
-def allowed_methods(app: FastAPI, path: str) -> list[str]:
-    """The methods the OpenAPI document declares for ``path`` (none for a path it does not know)."""
-    if getattr(app.state, "path_methods", None) is None:
-        app.state.path_methods = path_methods(app.openapi())
-    return next((methods for pattern, methods in app.state.path_methods if pattern.match(path)), [])
+def install_error_handlers(app: FastAPI, documented: Mapping[str, Iterable[str]]) -> None:
+    """The app's error answers; ``documented`` is each API path template with its methods (for 405s)."""
+    methods_by_path = path_methods(documented)
 
+    def allowed_methods(path: str) -> list[str]:
+        """The methods the OpenAPI document declares for ``path`` (none for a path it does not know)."""
+        return next((methods for pattern, methods in methods_by_path if pattern.match(path)), [])
 
-def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(RunValidationError)
     async def _run_refused(_request: Request, error: RunValidationError) -> JSONResponse:
         # A run (or a sweep's runs) refused by app.run_config: every problem in FastAPI's own 422 shape.
@@ -76,7 +82,7 @@ def install_error_handlers(app: FastAPI) -> None:
 
     def method_not_allowed(request: Request) -> JSONResponse | None:
         """A 405 naming every method the path serves, if it does not serve the request's."""
-        allowed = allowed_methods(app, request.url.path)
+        allowed = allowed_methods(request.url.path)
         if not allowed or request.method in allowed:
             return None
         return JSONResponse(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from fastapi.testclient import TestClient
 
+from app.api import documented_methods
 from app.main import create_app
 from tests.service_fixtures import FakeRunner
 
@@ -68,6 +69,16 @@ def test_a_method_a_path_does_not_serve_is_405_with_its_methods(client) -> None:
         assert answer.status_code == 405, (method, path)
         assert answer.headers["allow"] == allowed
     assert client.get("/api/no-such-thing").status_code == 404
+
+
+def test_the_405_table_is_the_openapi_documents_paths_and_methods_in_its_order(client) -> None:
+    # The error handler reads the routers (cheap) instead of generating the document (0.3-1 s a new app).
+    document = client.get("/openapi.json").json()
+    from_document = [
+        (path, sorted(method.upper() for method in ops)) for path, ops in document["paths"].items()
+    ]
+    from_routers = [(path, sorted(methods)) for path, methods in documented_methods().items()]
+    assert from_routers == from_document
 
 
 def test_tags_the_service_would_refuse_are_outside_the_schema(client) -> None:
