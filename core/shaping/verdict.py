@@ -109,9 +109,9 @@ def helper_verdict(
     block = max(1, math.ceil(size ** (1 / 3)))
     blocks = math.ceil(size / block)
     starts = generator.integers(0, size, size=(replicates, blocks))
-    index = ((starts[:, :, None] + np.arange(block)) % size).reshape(replicates, -1)[:, :size]
-    resampled = window[index] + spread[index] * generator.standard_normal(index.shape)
-    replicate_weights = resampled.mean(axis=1)
+    replicate_weights = block_bootstrap_means(
+        window, spread, starts, block=block, normals=generator.standard_normal(replicates)
+    )
     verdict = verdict_of(weight)
     bands = np.where(
         replicate_weights >= KEEP_AT_LEAST,
@@ -127,6 +127,51 @@ def helper_verdict(
         window_start_step=int(steps[-size]),
         iterations=size,
     )
+
+
+def block_bootstrap_means(
+    window: np.ndarray,
+    spread: np.ndarray,
+    starts: np.ndarray,
+    *,
+    block: int,
+    normals: np.ndarray,
+) -> np.ndarray:
+    """The bootstrap replicates of z̄: circular blocks of ``window`` resampled, each element with its noise.
+
+    Replicate r concatenates the blocks of length ``block`` that start at ``starts[r]`` (wrapping around the
+    window), cut to the window's length n, and averages x_i + spread_i ε_i over those n indices i, with
+    independent standard normal ε_i. That noise sums to sqrt(Σ_i spread_i²) times one standard normal
+    (``normals[r]``), and a block's sums come from prefix sums: O(replicates × blocks) work and memory,
+    where indexing every element would take O(replicates × n), 400 MB per array for n = 25k.
+
+    Args:
+        window: the n batch-mean z values the verdict reads.
+        spread: per element, the standard deviation of its within-batch noise (std / sqrt(batch size)).
+        starts: ``[replicates, blocks]`` block starts in [0, n), with ``blocks = ceil(n / block)``.
+        block: the block length, at most n.
+        normals: ``[replicates]`` standard normal draws, one per replicate.
+
+    Returns:
+        ``[replicates]`` replicate means.
+    """
+    size = window.shape[0]
+    last = (
+        size - (starts.shape[1] - 1) * block
+    )  # what the last block keeps after the cut: 1 to block
+    first = np.arange(size)
+
+    def block_sums(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # Sums of the whole and of the cut block starting at each index, circularly.
+        prefix = np.concatenate([[0.0], np.cumsum(np.concatenate([values, values[:block]]))])
+        return prefix[first + block] - prefix[first], prefix[first + last] - prefix[first]
+
+    whole, cut = block_sums(window)
+    whole_var, cut_var = block_sums(spread**2)
+    totals = whole[starts[:, :-1]].sum(axis=1) + cut[starts[:, -1]]
+    variances = whole_var[starts[:, :-1]].sum(axis=1) + cut_var[starts[:, -1]]
+    means: np.ndarray = (totals + np.sqrt(np.maximum(variances, 0.0)) * normals) / size
+    return means
 
 
 @dataclass(frozen=True, kw_only=True)

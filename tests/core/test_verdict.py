@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from core import helper_verdict, seed_agreement
-from core.shaping.verdict import FLIP_AT_MOST, KEEP_AT_LEAST, verdict_of
+from core.shaping.verdict import FLIP_AT_MOST, KEEP_AT_LEAST, block_bootstrap_means, verdict_of
 
 
 def _series(
@@ -102,3 +102,38 @@ def test_seed_agreement_counts_the_seeds_that_share_the_consensus() -> None:
         np.std([-1, -0.8, -1.2, 0.1, 1.0], ddof=1) / 5**0.5
     )
     assert seed_agreement([]) is None
+
+
+@pytest.mark.parametrize("size", [1, 2, 7, 40, 1001])
+def test_block_bootstrap_means_equal_the_mean_over_every_resampled_element(size: int) -> None:
+    # The reference indexes every element of every replicate, as the module docstring defines a replicate,
+    # with the within-batch noise written as one normal of the summed variance (a sum of independent normals).
+    rng = np.random.default_rng(size)
+    window, spread = rng.normal(size=size), rng.uniform(0.0, 2.0, size=size)
+    block = max(1, int(np.ceil(size ** (1 / 3))))
+    blocks = int(np.ceil(size / block))
+    starts = rng.integers(0, size, size=(50, blocks))
+    normals = rng.standard_normal(50)
+    index = ((starts[:, :, None] + np.arange(block)) % size).reshape(50, -1)[:, :size]
+    expected = (window[index].sum(1) + np.sqrt((spread[index] ** 2).sum(1)) * normals) / size
+    got = block_bootstrap_means(window, spread, starts, block=block, normals=normals)
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_the_within_batch_noise_of_a_replicate_has_the_variance_of_its_elements_noise() -> None:
+    # One replicate's noise, drawn element by element, against the one-normal form: same variance.
+    rng = np.random.default_rng(3)
+    size, block = 64, 4
+    spread = rng.uniform(0.0, 1.0, size=size)
+    starts = rng.integers(0, size, size=(1, size // block))
+    index = ((starts[:, :, None] + np.arange(block)) % size).reshape(-1)
+    per_element = (spread[index] * rng.standard_normal((20_000, size))).mean(1)
+    one_normal = block_bootstrap_means(
+        np.zeros(size),
+        spread,
+        np.repeat(starts, 20_000, 0),
+        block=block,
+        normals=rng.standard_normal(20_000),
+    )
+    assert per_element.var() == pytest.approx(one_normal.var(), rel=0.05)
+    assert one_normal.var() == pytest.approx((spread[index] ** 2).sum() / size**2, rel=0.05)
