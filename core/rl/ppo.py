@@ -92,30 +92,38 @@ def ppo_update(
         assert batch.primary_returns is not None
         old_values = torch.stack([batch.values, batch.primary_values], dim=-1)
         returns = torch.stack([batch.returns, batch.primary_returns], dim=-1)
+    else:
+        old_values, returns = batch.values, batch.returns
+    columns = (batch.obs, batch.actions, batch.log_probs, batch.advantages, old_values, returns)
     stats = torch.zeros(6)
     num_minibatches = 0
-    for _epoch in range(config.num_epochs):
+    for epoch in range(config.num_epochs):
+        # The returned stats are the last epoch's: without early stopping, only that epoch records them.
+        records = config.target_kl is not None or epoch == config.num_epochs - 1
         stats.zero_()
         num_minibatches = 0
         order = torch.randperm(size, generator=generator)
+        # One gather per column and epoch; each minibatch is then a slice (a view, no copy).
+        shuffled = [column[order] for column in columns]
         epoch_kls = []
         for start in range(0, size, mb):
-            idx = order[start : start + mb]
-            log_prob, entropy = agent.log_prob_entropy(batch.obs[idx], batch.actions[idx])
-            adv = batch.advantages[idx]
+            obs, actions, old_log_prob, adv, old_value, target = (
+                column[start : start + mb] for column in shuffled
+            )
+            log_prob, entropy = agent.log_prob_entropy(obs, actions)
             if config.normalize_advantages and adv.numel() > 1:
                 adv = (adv - adv.mean()) / (adv.std() + 1e-8)
             pg_loss, approx_kl, clip_fraction = clipped_surrogate_loss(
                 log_prob=log_prob,
-                old_log_prob=batch.log_probs[idx],
+                old_log_prob=old_log_prob,
                 advantages=adv,
                 clip_coef=config.clip_coef,
             )
             if primary:
                 per_head = value_loss(
-                    values=agent.values(batch.obs[idx]),
-                    old_values=old_values[idx],
-                    returns=returns[idx],
+                    values=agent.values(obs),
+                    old_values=old_value,
+                    returns=target,
                     clip_coef=vclip,
                     per_column=True,
                 )
@@ -123,9 +131,9 @@ def ppo_update(
                 value_term = per_head.sum()
             else:
                 v_loss = value_loss(
-                    values=agent.value(batch.obs[idx]),
-                    old_values=batch.values[idx],
-                    returns=batch.returns[idx],
+                    values=agent.value(obs),
+                    old_values=old_value,
+                    returns=target,
                     clip_coef=vclip,
                 )
                 primary_loss = torch.zeros(())
@@ -136,17 +144,18 @@ def ppo_update(
             torch.autograd.backward(loss)
             nn.utils.clip_grad_norm_(params, config.max_grad_norm, foreach=True)
             optimizer.step()
-            stats += torch.stack(
-                [
-                    pg_loss.detach(),
-                    v_loss.detach(),
-                    entropy_mean.detach(),
-                    approx_kl,
-                    clip_fraction,
-                    primary_loss.detach(),
-                ]
-            )
-            epoch_kls.append(approx_kl)
+            if records:
+                stats += torch.stack(
+                    [
+                        pg_loss.detach(),
+                        v_loss.detach(),
+                        entropy_mean.detach(),
+                        approx_kl,
+                        clip_fraction,
+                        primary_loss.detach(),
+                    ]
+                )
+                epoch_kls.append(approx_kl)
             num_minibatches += 1
         if config.target_kl is not None and torch.stack(epoch_kls).mean().item() > config.target_kl:
             break
