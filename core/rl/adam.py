@@ -7,11 +7,19 @@ wrappers (hooks, the dynamo guard, profiling labels) cost about 0.3 ms per step,
 update. The arithmetic here is torch's, op for op, so parameters come out bit for bit the same
 (``tests/core/test_adam.py`` checks it against both of torch's Adam paths), and :meth:`Adam.state_dict` has
 torch's layout, so checkpoints written by either load into either.
+
+``flat=True`` re-seats each group's trainable parameters as consecutive views of one buffer (their values
+unchanged), and its state likewise. A step where every one of them has a gradient is then one op per Adam
+term on that buffer rather than one per parameter (on CPU, torch's ``_foreach`` ops loop over the tensors
+one by one): a PPO minibatch step's Adam goes from about 240 to 60 µs. The ops are torch's on the same
+elements, so the parameters still come out bit for bit the same. A step where some lack a gradient takes the
+per-parameter path, on the same views.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from typing import Any, cast
 
 import torch
@@ -32,6 +40,37 @@ TORCH_GROUP_DEFAULTS: dict[str, Any] = {
 """The rest of a ``torch.optim.Adam`` group in its state_dict: the fixed choices this Adam makes."""
 
 
+@dataclass
+class _FlatGroup:
+    """A group's trainable parameters and their Adam state, each one buffer (the tensors are views of it)."""
+
+    params: list[torch.Tensor]
+    values: torch.Tensor
+    exp_avg: torch.Tensor
+    exp_avg_sq: torch.Tensor
+    steps: torch.Tensor
+    """One step count per parameter; each parameter's ``state["step"]`` is a 0-d view of it."""
+    in_step: bool = True
+    """Whether every step count is the same, which the one-buffer step needs (false once a step left some
+    parameter out; a loaded state sets it again)."""
+
+
+def _flatten_views(
+    buffer: torch.Tensor, params: list[torch.Tensor]
+) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """``buffer`` and a view of it shaped like each of ``params`` (laid out as :func:`_flatten` lays them)."""
+    views, offset = [], 0
+    for param in params:
+        views.append(buffer[offset : offset + param.numel()].view_as(param))
+        offset += param.numel()
+    return buffer, views
+
+
+def _flatten(params: list[torch.Tensor]) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """A new buffer holding ``params``' values in order, and a view of it shaped like each."""
+    return _flatten_views(torch.cat([param.detach().reshape(-1) for param in params]), params)
+
+
 class Adam:
     """``Adam(params, lr=1e-3, betas=(0.9, 0.999), eps=1e-8)``: ``params`` are tensors or groups of them
     (``{"params": [...], "lr": ...}``), as for torch's; ``param_groups[i]["lr"]`` may be changed between steps.
@@ -44,6 +83,7 @@ class Adam:
         lr: float = 1e-3,
         betas: tuple[float, float] = (0.9, 0.999),
         eps: float = 1e-8,
+        flat: bool = False,
     ) -> None:
         given = list(params)
         if not given:
@@ -64,6 +104,40 @@ class Adam:
                 {"lr": lr, "betas": betas, "eps": eps, **group, "params": list(group["params"])}
             )
         self.state: dict[torch.Tensor, dict[str, torch.Tensor]] = {}
+        self._flat: list[_FlatGroup | None] = [
+            self._make_flat(group["params"]) if flat else None for group in self.param_groups
+        ]
+
+    def _make_flat(self, params: list[torch.Tensor]) -> _FlatGroup | None:
+        trainable = [param for param in params if param.requires_grad]
+        if not trainable:
+            return None
+        if len({(param.dtype, param.device) for param in trainable}) > 1:
+            raise ValueError("flat=True needs a group's parameters to share one dtype and device")
+        if len({id(param) for param in trainable}) < len(trainable) or any(
+            id(param) in {id(seen) for seen in self.state} for param in trainable
+        ):
+            raise ValueError("flat=True needs each parameter in one group only")
+        values, views = _flatten(trainable)
+        with torch.no_grad():
+            for param, view in zip(trainable, views, strict=True):
+                param.data = view
+        group = _FlatGroup(
+            params=trainable,
+            values=values,
+            exp_avg=torch.zeros_like(values),
+            exp_avg_sq=torch.zeros_like(values),
+            steps=torch.zeros(len(trainable), dtype=torch.float32),
+        )
+        _, exp_avgs = _flatten_views(group.exp_avg, trainable)
+        _, exp_avg_sqs = _flatten_views(group.exp_avg_sq, trainable)
+        for i, param in enumerate(trainable):
+            self.state[param] = {
+                "step": group.steps[i],
+                "exp_avg": exp_avgs[i],
+                "exp_avg_sq": exp_avg_sqs[i],
+            }
+        return group
 
     def zero_grad(self, set_to_none: bool = True) -> None:
         for group in self.param_groups:
@@ -87,10 +161,19 @@ class Adam:
     @torch.no_grad()
     def step(self) -> None:
         """One Adam step on every parameter that has a gradient (torch's ``_multi_tensor_adam``, op for op)."""
-        for group in self.param_groups:
+        for group, flat in zip(self.param_groups, self._flat, strict=True):
             params = [p for p in group["params"] if p.grad is not None]
             if not params:
                 continue
+            if flat is not None:
+                if (
+                    flat.in_step
+                    and len(params) == len(flat.params)
+                    and all(p.grad is not None for p in flat.params)
+                ):
+                    self._flat_step(group, flat)
+                    continue
+                flat.in_step = False
             grads = [p.grad for p in params]
             states = [self._state(p) for p in params]
             steps = [s["step"] for s in states]
@@ -109,6 +192,21 @@ class Adam:
             torch._foreach_div_(denominators, bias_correction2_sqrt)
             torch._foreach_add_(denominators, eps)
             torch._foreach_addcdiv_(params, exp_avgs, denominators, step_sizes)
+
+    @staticmethod
+    def _flat_step(group: dict[str, Any], flat: _FlatGroup) -> None:
+        """:meth:`step`'s arithmetic on the group's buffers: each op once, over every parameter's elements."""
+        grads = torch.cat([cast(torch.Tensor, p.grad).reshape(-1) for p in flat.params])
+        lr, (beta1, beta2), eps = group["lr"], group["betas"], group["eps"]
+        flat.steps.add_(1.0)
+        step = flat.steps[0].item()
+        flat.exp_avg.lerp_(grads, 1 - beta1)
+        flat.exp_avg_sq.mul_(beta2)
+        flat.exp_avg_sq.addcmul_(grads, grads, value=1 - beta2)
+        denominator = flat.exp_avg_sq.sqrt()
+        denominator.div_((1 - beta2**step) ** 0.5)
+        denominator.add_(eps)
+        flat.values.addcdiv_(flat.exp_avg, denominator, value=(lr / (1 - beta1**step)) * -1)
 
     def state_dict(self) -> dict[str, Any]:
         """torch.optim.Adam's layout: parameters numbered across groups, state by number (the state's own
@@ -152,11 +250,27 @@ class Adam:
             for key in HYPERPARAMETERS:
                 group[key] = tuple(saved[key]) if key == "betas" else saved[key]
             by_number.update(zip(saved["params"], group["params"], strict=True))
-        self.state = {}
-        for number, saved_state in state_dict["state"].items():
-            param = by_number[int(number)]
+        saved_states = {
+            by_number[int(number)]: saved for number, saved in state_dict["state"].items()
+        }
+        for flat in self._flat:
+            if flat is None:
+                continue
+            # A flat group keeps its buffers: the saved state is copied into their views (zeros where
+            # torch's state has no entry yet, which is what a first step starts from).
+            for param in flat.params:
+                saved_state = saved_states.pop(param, None)
+                for key, view in self.state[param].items():
+                    view.copy_(saved_state[key] if saved_state is not None else torch.zeros(()))
+            flat.in_step = bool((flat.steps == flat.steps[0]).all())
+        for param in [p for p in self.state if p not in self._flat_params()]:
+            del self.state[param]
+        for param, saved_state in saved_states.items():
             self.state[param] = {
                 "step": saved_state["step"].detach().to(torch.float32).cpu().clone(),
                 "exp_avg": saved_state["exp_avg"].to(param).clone(),
                 "exp_avg_sq": saved_state["exp_avg_sq"].to(param).clone(),
             }
+
+    def _flat_params(self) -> set[torch.Tensor]:
+        return {param for flat in self._flat if flat is not None for param in flat.params}

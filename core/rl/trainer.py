@@ -164,8 +164,9 @@ def train_with_transform(
             log_std_init=ppo.log_std_init,
             value_heads=2 if transform.primary_value_head else 1,
         ).to(device)
-        # torch's Adam (foreach: one kernel per step for all parameters), without torch.optim's start-up cost.
-        optimizer = Adam(agent.parameters(), lr=ppo.learning_rate, eps=1e-5)
+        # torch's Adam without torch.optim's start-up cost; flat: the agent's parameters become views of one
+        # buffer, so each minibatch's step is a few ops on it (built here, before anything holds their storage).
+        optimizer = Adam(agent.parameters(), lr=ppo.learning_rate, eps=1e-5, flat=True)
         normalizer = ObservationNormalizer(
             env_description.obs_dim, enabled=ppo.normalize_observations, clip=ppo.obs_clip
         )

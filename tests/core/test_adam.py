@@ -22,7 +22,7 @@ def _groups(model: torch.nn.Module) -> list[dict]:
     ]
 
 
-def _train(model, optimizer, steps: int, seed: int) -> None:
+def _train(model, optimizer, steps: int, seed: int, *, skip_from: int = 0) -> None:
     generator = torch.Generator().manual_seed(seed)
     for step in range(steps):
         x = torch.randn(32, 5, generator=generator)
@@ -30,28 +30,33 @@ def _train(model, optimizer, steps: int, seed: int) -> None:
         optimizer.zero_grad(set_to_none=True)
         loss = ((model(x) - target) ** 2).mean()
         loss.backward()
-        if step % 4 == 3:
+        if step >= skip_from and step % 4 == 3:
             model[0].bias.grad = None  # a parameter without a gradient this step is left alone
         optimizer.param_groups[0]["lr"] = 1e-2 * (1 - step / steps)  # an annealed rate, as PPO's
         optimizer.step()
 
 
+@pytest.mark.parametrize("flat", [False, True])
 @pytest.mark.parametrize("foreach", [True, False])
-def test_adam_gives_torchs_parameters_bit_for_bit(foreach):
+@pytest.mark.parametrize("skip_from", [0, 12])
+def test_adam_gives_torchs_parameters_bit_for_bit(foreach, flat, skip_from):
+    # skip_from: from which step a parameter goes without a gradient every 4th step (a flat group takes the
+    # one-buffer step until then, the per-parameter step after).
     ours_model, torch_model = _model(0), _model(0)
-    ours = Adam(_groups(ours_model), lr=1e-3, eps=1e-7)
+    ours = Adam(_groups(ours_model), lr=1e-3, eps=1e-7, flat=flat)
     theirs = torch.optim.Adam(_groups(torch_model), lr=1e-3, eps=1e-7, foreach=foreach)
-    _train(ours_model, ours, 25, seed=1)
-    _train(torch_model, theirs, 25, seed=1)
+    _train(ours_model, ours, 25, seed=1, skip_from=skip_from)
+    _train(torch_model, theirs, 25, seed=1, skip_from=skip_from)
     for mine, reference in zip(ours_model.parameters(), torch_model.parameters(), strict=True):
         assert torch.equal(mine, reference)
     # And it did move them: the check is not of two untouched models.
     assert not torch.equal(next(ours_model.parameters()), next(_model(0).parameters()))
 
 
-def test_state_dicts_have_torchs_layout_and_load_either_way():
+@pytest.mark.parametrize("flat", [False, True])
+def test_state_dicts_have_torchs_layout_and_load_either_way(flat):
     ours_model, torch_model = _model(0), _model(0)
-    ours = Adam(_groups(ours_model), lr=1e-3)
+    ours = Adam(_groups(ours_model), lr=1e-3, flat=flat)
     theirs = torch.optim.Adam(_groups(torch_model), lr=1e-3, foreach=True)
     _train(ours_model, ours, 6, seed=2)
     _train(torch_model, theirs, 6, seed=2)
@@ -69,12 +74,24 @@ def test_state_dicts_have_torchs_layout_and_load_either_way():
     # Swap: torch's Adam continues from our state and ours from torch's; both stay identical.
     swapped_torch = torch.optim.Adam(_groups(ours_model), lr=1e-3, foreach=True)
     swapped_torch.load_state_dict(mine)
-    swapped_ours = Adam(_groups(torch_model), lr=1e-3)
+    swapped_ours = Adam(_groups(torch_model), lr=1e-3, flat=flat)
     swapped_ours.load_state_dict(reference)
     _train(ours_model, swapped_torch, 5, seed=3)
     _train(torch_model, swapped_ours, 5, seed=3)
     for a, b in zip(ours_model.parameters(), torch_model.parameters(), strict=True):
         assert torch.equal(a, b)
+
+
+def test_a_flat_adam_keeps_its_parameters_values_and_steps_them_through_one_buffer():
+    model, reference = _model(0), _model(0)
+    ours = Adam(model.parameters(), lr=1e-3, flat=True)
+    for mine, theirs in zip(model.parameters(), reference.parameters(), strict=True):
+        assert torch.equal(mine, theirs)
+    buffers = {param.untyped_storage().data_ptr() for param in model.parameters()}
+    assert len(buffers) == 1  # every parameter is a view of one buffer
+    _train(model, ours, 3, seed=4, skip_from=10**6)
+    assert len({param.untyped_storage().data_ptr() for param in model.parameters()}) == 1
+    assert all(state["step"].item() == 3 for state in ours.state.values())
 
 
 def test_a_state_with_options_this_adam_lacks_is_refused():
