@@ -11,7 +11,7 @@ torch's layout, so checkpoints written by either load into either.
 ``flat=True`` re-seats each group's trainable parameters as consecutive views of one buffer (their values
 unchanged), and its state likewise. A step where every one of them has a gradient is then one op per Adam
 term on that buffer rather than one per parameter (on CPU, torch's ``_foreach`` ops loop over the tensors
-one by one): a PPO minibatch step's Adam goes from about 240 to 60 µs. The ops are torch's on the same
+one by one): a PPO minibatch step's Adam goes from about 260 to 85 µs. The ops are torch's on the same
 elements, so the parameters still come out bit for bit the same. A step where some lack a gradient takes the
 per-parameter path, on the same views.
 """

@@ -50,7 +50,7 @@ longer than the pages' default 15 s (CI saw both time out on a machine running P
 
 def canvas_image(page: Page) -> Image.Image:
     """The part of the page's WebGL canvas left of viser's GUI panel (which overlays its right side)."""
-    box = page.locator("canvas").first.bounding_box()
+    box = page.locator("canvas").first.bounding_box(timeout=SCREENSHOT_TIMEOUT_MS)
     assert box is not None
     shot = Image.open(io.BytesIO(page.screenshot(timeout=SCREENSHOT_TIMEOUT_MS))).convert("RGB")
     scale = shot.width / page.viewport_size["width"]
