@@ -50,25 +50,18 @@ class _FlatGroup:
     exp_avg_sq: torch.Tensor
     steps: torch.Tensor
     """One step count per parameter; each parameter's ``state["step"]`` is a 0-d view of it."""
-    in_step: bool = True
+    steps_in_sync: bool = True
     """Whether every step count is the same, which the one-buffer step needs (false once a step left some
     parameter out; a loaded state sets it again)."""
 
 
-def _flatten_views(
-    buffer: torch.Tensor, params: list[torch.Tensor]
-) -> tuple[torch.Tensor, list[torch.Tensor]]:
-    """``buffer`` and a view of it shaped like each of ``params`` (laid out as :func:`_flatten` lays them)."""
+def _views(buffer: torch.Tensor, params: list[torch.Tensor]) -> list[torch.Tensor]:
+    """A view of ``buffer`` shaped like each of ``params``, one after the other."""
     views, offset = [], 0
     for param in params:
         views.append(buffer[offset : offset + param.numel()].view_as(param))
         offset += param.numel()
-    return buffer, views
-
-
-def _flatten(params: list[torch.Tensor]) -> tuple[torch.Tensor, list[torch.Tensor]]:
-    """A new buffer holding ``params``' values in order, and a view of it shaped like each."""
-    return _flatten_views(torch.cat([param.detach().reshape(-1) for param in params]), params)
+    return views
 
 
 class Adam:
@@ -118,9 +111,9 @@ class Adam:
             id(param) in {id(seen) for seen in self.state} for param in trainable
         ):
             raise ValueError("flat=True needs each parameter in one group only")
-        values, views = _flatten(trainable)
+        values = torch.cat([param.detach().reshape(-1) for param in trainable])
         with torch.no_grad():
-            for param, view in zip(trainable, views, strict=True):
+            for param, view in zip(trainable, _views(values, trainable), strict=True):
                 param.data = view
         group = _FlatGroup(
             params=trainable,
@@ -129,8 +122,8 @@ class Adam:
             exp_avg_sq=torch.zeros_like(values),
             steps=torch.zeros(len(trainable), dtype=torch.float32),
         )
-        _, exp_avgs = _flatten_views(group.exp_avg, trainable)
-        _, exp_avg_sqs = _flatten_views(group.exp_avg_sq, trainable)
+        exp_avgs = _views(group.exp_avg, trainable)
+        exp_avg_sqs = _views(group.exp_avg_sq, trainable)
         for i, param in enumerate(trainable):
             self.state[param] = {
                 "step": group.steps[i],
@@ -167,13 +160,13 @@ class Adam:
                 continue
             if flat is not None:
                 if (
-                    flat.in_step
+                    flat.steps_in_sync
                     and len(params) == len(flat.params)
                     and all(p.grad is not None for p in flat.params)
                 ):
                     self._flat_step(group, flat)
                     continue
-                flat.in_step = False
+                flat.steps_in_sync = False
             grads = [p.grad for p in params]
             states = [self._state(p) for p in params]
             steps = [s["step"] for s in states]
@@ -262,7 +255,7 @@ class Adam:
                 saved_state = saved_states.pop(param, None)
                 for key, view in self.state[param].items():
                     view.copy_(saved_state[key] if saved_state is not None else torch.zeros(()))
-            flat.in_step = bool((flat.steps == flat.steps[0]).all())
+            flat.steps_in_sync = bool((flat.steps == flat.steps[0]).all())
         for param in [p for p in self.state if p not in self._flat_params()]:
             del self.state[param]
         for param, saved_state in saved_states.items():
