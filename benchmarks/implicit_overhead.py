@@ -3,7 +3,8 @@
     python benchmarks/implicit_overhead.py [--env Hopper-v5] [--steps 20480] [--rounds 2] [--solver fisher]
 
 The implicit run learns z_phi for the torque helper with the outer step every iteration and 10 CG iterations
-(the target: within 1.1x of PPO's time per step; measured 0.99-1.01x, docs/method.md §5).
+(the target: within 1.1x of PPO's time per step; measured 0.99-1.01x, and 1.07x since PPO's update
+got faster, docs/method.md §5).
 """
 
 from __future__ import annotations

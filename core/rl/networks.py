@@ -37,6 +37,14 @@ def mlp(
     return nn.Sequential(*layers)
 
 
+def mlp_forward(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """``net(x)``, calling each layer's ``forward`` directly: for a 64x64 MLP on a minibatch, ``Module.__call__``'s
+    hook handling costs about as much as the arithmetic. Same ops, same result bit for bit; hooks are not run."""
+    for layer in net:
+        x = layer.forward(x)
+    return x
+
+
 def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
     nn.init.orthogonal_(layer.weight, gain)
     nn.init.zeros_(layer.bias)
@@ -93,7 +101,7 @@ class ActorCritic(nn.Module):
 
     def values(self, obs: torch.Tensor) -> torch.Tensor:
         """Every value head, ``[B, D] -> [B, value_heads]``."""
-        values: torch.Tensor = self.critic(obs)
+        values = mlp_forward(self.critic, obs)
         return values
 
     def log_prob_entropy(
@@ -105,7 +113,7 @@ class ActorCritic(nn.Module):
         is written out, which is several times cheaper than building a ``torch.distributions`` object per
         minibatch: log N(a; mu, sigma) = -sum_i [(a_i - mu_i)^2 / (2 sigma_i^2) + log sigma_i + log(2 pi) / 2].
         """
-        out: torch.Tensor = self.actor(obs)
+        out = mlp_forward(self.actor, obs)
         if self.discrete:
             log_probs = torch.log_softmax(out, dim=-1)
             chosen = log_probs.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
@@ -119,7 +127,7 @@ class ActorCritic(nn.Module):
 
     def kl_from_detached(self, obs: torch.Tensor) -> torch.Tensor:
         """mean_s KL(sg(π_θ(·|s)) ‖ π_θ(·|s)): zero in value, its θ-Hessian is the Fisher matrix (TRPO)."""
-        out = self.actor(obs)
+        out = mlp_forward(self.actor, obs)
         if self.discrete:
             log_probs = torch.log_softmax(out, dim=-1)
             fixed = log_probs.detach()

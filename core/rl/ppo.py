@@ -10,6 +10,7 @@ from torch import nn
 from core.config import PPOConfig
 from core.rl.adam import Adam
 from core.rl.networks import ActorCritic
+from core.rl.ppo_gradient import Minibatch, ppo_loss_gradient
 
 
 def clipped_surrogate_loss(
@@ -80,10 +81,21 @@ def ppo_update(
     config: PPOConfig,
     generator: torch.Generator,
 ) -> dict[str, float]:
-    """``num_epochs`` passes of shuffled minibatch steps on the PPO loss; returns the last epoch's mean stats."""
+    """``num_epochs`` passes of shuffled minibatch steps on the PPO loss; returns the last epoch's mean stats.
+
+    Each step's gradient is :func:`core.rl.ppo_gradient.ppo_loss_gradient`: the loss of
+    :func:`clipped_surrogate_loss` and :func:`value_loss` differentiated by hand (tested against autograd).
+    """
     size = batch.obs.shape[0]
     mb = config.minibatch_size
     params = [p for p in agent.parameters() if p.requires_grad]
+    # The gradients live in one buffer, so clipping them is two ops; each parameter's .grad is a view of it.
+    flat_grad = torch.zeros(
+        sum(p.numel() for p in params), dtype=params[0].dtype, device=params[0].device
+    )
+    grads: dict[torch.Tensor, torch.Tensor] = dict(
+        zip(params, _views_of(flat_grad, params), strict=True)
+    )
     vclip = config.clip_coef if config.clip_value_loss else None
     primary = batch.primary_returns is not None and batch.primary_values is not None
     if primary:
@@ -110,55 +122,55 @@ def ppo_update(
             obs, actions, old_log_prob, adv, old_value, target = (
                 column[start : start + mb] for column in shuffled
             )
-            log_prob, entropy = agent.log_prob_entropy(obs, actions)
             if config.normalize_advantages and adv.numel() > 1:
                 adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-            pg_loss, approx_kl, clip_fraction = clipped_surrogate_loss(
-                log_prob=log_prob,
-                old_log_prob=old_log_prob,
-                advantages=adv,
-                clip_coef=config.clip_coef,
-            )
-            if primary:
-                per_head = value_loss(
-                    values=agent.values(obs),
-                    old_values=old_value,
-                    returns=target,
-                    clip_coef=vclip,
-                    per_column=True,
+            with torch.no_grad():
+                forward = ppo_loss_gradient(
+                    agent,
+                    Minibatch(obs, actions, old_log_prob, adv, old_value, target),
+                    clip_coef=config.clip_coef,
+                    clip_value_loss=config.clip_value_loss,
+                    ent_coef=config.ent_coef,
+                    vf_coef=config.vf_coef,
+                    grads=grads,
                 )
-                v_loss, primary_loss = per_head[0], per_head[1]
-                value_term = per_head.sum()
-            else:
-                v_loss = value_loss(
-                    values=agent.value(obs),
-                    old_values=old_value,
-                    returns=target,
-                    clip_coef=vclip,
-                )
-                primary_loss = torch.zeros(())
-                value_term = v_loss
-            entropy_mean = entropy.mean()
-            loss = pg_loss - config.ent_coef * entropy_mean + config.vf_coef * value_term
-            optimizer.zero_grad(set_to_none=True)
-            torch.autograd.backward(loss)
-            nn.utils.clip_grad_norm_(params, config.max_grad_norm, foreach=True)
+                # ‖g‖ clipped to max_grad_norm (torch's clip_grad_norm_, over the one buffer).
+                total_norm = torch.linalg.vector_norm(flat_grad)
+                flat_grad.mul_(torch.clamp(config.max_grad_norm / (total_norm + 1e-6), max=1.0))
+            for param in params:
+                param.grad = grads[param]
             optimizer.step()
             if records:
+                with torch.no_grad():
+                    # The loss's terms, by the functions the gradient differentiates.
+                    pg_loss, approx_kl, clip_fraction = clipped_surrogate_loss(
+                        log_prob=forward.log_prob,
+                        old_log_prob=old_log_prob,
+                        advantages=adv,
+                        clip_coef=config.clip_coef,
+                    )
+                    value_losses = value_loss(
+                        values=forward.values if primary else forward.values[:, 0],
+                        old_values=old_value,
+                        returns=target,
+                        clip_coef=vclip,
+                        per_column=primary,
+                    ).reshape(-1)
                 stats += torch.stack(
                     [
-                        pg_loss.detach(),
-                        v_loss.detach(),
-                        entropy_mean.detach(),
+                        pg_loss,
+                        value_losses[0],
+                        forward.entropy.mean(),
                         approx_kl,
                         clip_fraction,
-                        primary_loss.detach(),
+                        value_losses[1] if primary else torch.zeros(()),
                     ]
                 )
                 epoch_kls.append(approx_kl)
             num_minibatches += 1
         if config.target_kl is not None and torch.stack(epoch_kls).mean().item() > config.target_kl:
             break
+    optimizer.zero_grad(set_to_none=True)
     means = (stats / max(num_minibatches, 1)).tolist()
     explained = explained_variance(batch.values, batch.returns)
     stats_out = {
@@ -172,6 +184,15 @@ def ppo_update(
     if primary:
         stats_out["train/primary_value_loss"] = means[5]
     return stats_out
+
+
+def _views_of(flat: torch.Tensor, like: list[nn.Parameter]) -> list[torch.Tensor]:
+    """Consecutive slices of ``flat``, each shaped as one of ``like``."""
+    views, offset = [], 0
+    for param in like:
+        views.append(flat[offset : offset + param.numel()].view_as(param))
+        offset += param.numel()
+    return views
 
 
 def explained_variance(predictions: torch.Tensor, targets: torch.Tensor) -> float:
