@@ -41,7 +41,18 @@ BATCHES = {
 
 
 def check_source(source: str, env_id: str) -> None:
-    """The property: only HelperRewardError, valid offsets, a safe output when accepted, quickly."""
+    """The property: only HelperRewardError, valid offsets, a safe output when accepted, quickly.
+
+    "Quickly" is timed twice when the first time is over budget: a scheduler hiccup or a garbage collection on
+    a loaded machine does not repeat (Hypothesis itself reported such a failure as flaky), unbounded work does.
+    """
+    elapsed = _checked_seconds(source, env_id)
+    if elapsed >= PER_EXAMPLE_BUDGET_S:
+        elapsed = _checked_seconds(source, env_id)
+    assert elapsed < PER_EXAMPLE_BUDGET_S, f"{elapsed * 1e3:.0f} ms for {source[:80]!r}"
+
+
+def _checked_seconds(source: str, env_id: str) -> float:
     start = time.perf_counter()
     refusal: HelperRewardError | None = None
     try:
@@ -60,8 +71,7 @@ def check_source(source: str, env_id: str) -> None:
         assert np.all(np.isfinite(output.values))
         assert np.all(np.abs(output.values) <= OUTPUT_BOUND)
         assert 0 <= output.num_nonfinite <= 16 and 0 <= output.num_clipped <= 16
-    elapsed = time.perf_counter() - start
-    assert elapsed < PER_EXAMPLE_BUDGET_S, f"{elapsed * 1e3:.0f} ms for {source[:80]!r}"
+    return time.perf_counter() - start
 
 
 # -- arbitrary text and token soups -------------------------------------------------------------------------
