@@ -18,7 +18,7 @@ per-parameter path, on the same views.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -55,7 +55,7 @@ class _FlatGroup:
     parameter out; a loaded state sets it again)."""
 
 
-def _views(buffer: torch.Tensor, params: list[torch.Tensor]) -> list[torch.Tensor]:
+def views_like(buffer: torch.Tensor, params: Sequence[torch.Tensor]) -> list[torch.Tensor]:
     """A view of ``buffer`` shaped like each of ``params``, one after the other."""
     views, offset = [], 0
     for param in params:
@@ -113,7 +113,7 @@ class Adam:
             raise ValueError("flat=True needs each parameter in one group only")
         values = torch.cat([param.detach().reshape(-1) for param in trainable])
         with torch.no_grad():
-            for param, view in zip(trainable, _views(values, trainable), strict=True):
+            for param, view in zip(trainable, views_like(values, trainable), strict=True):
                 param.data = view
         group = _FlatGroup(
             params=trainable,
@@ -122,8 +122,8 @@ class Adam:
             exp_avg_sq=torch.zeros_like(values),
             steps=torch.zeros(len(trainable), dtype=torch.float32),
         )
-        exp_avgs = _views(group.exp_avg, trainable)
-        exp_avg_sqs = _views(group.exp_avg_sq, trainable)
+        exp_avgs = views_like(group.exp_avg, trainable)
+        exp_avg_sqs = views_like(group.exp_avg_sq, trainable)
         for i, param in enumerate(trainable):
             self.state[param] = {
                 "step": group.steps[i],

@@ -5,10 +5,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import torch
-from torch import nn
 
 from core.config import PPOConfig
-from core.rl.adam import Adam
+from core.rl.adam import Adam, views_like
 from core.rl.networks import ActorCritic
 from core.rl.ppo_gradient import Minibatch, ppo_loss_gradient
 
@@ -94,7 +93,7 @@ def ppo_update(
         sum(p.numel() for p in params), dtype=params[0].dtype, device=params[0].device
     )
     grads: dict[torch.Tensor, torch.Tensor] = dict(
-        zip(params, _views_of(flat_grad, params), strict=True)
+        zip(params, views_like(flat_grad, params), strict=True)
     )
     vclip = config.clip_coef if config.clip_value_loss else None
     primary = batch.primary_returns is not None and batch.primary_values is not None
@@ -184,15 +183,6 @@ def ppo_update(
     if primary:
         stats_out["train/primary_value_loss"] = means[5]
     return stats_out
-
-
-def _views_of(flat: torch.Tensor, like: list[nn.Parameter]) -> list[torch.Tensor]:
-    """Consecutive slices of ``flat``, each shaped as one of ``like``."""
-    views, offset = [], 0
-    for param in like:
-        views.append(flat[offset : offset + param.numel()].view_as(param))
-        offset += param.numel()
-    return views
 
 
 def explained_variance(predictions: torch.Tensor, targets: torch.Tensor) -> float:
