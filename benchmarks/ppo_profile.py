@@ -49,7 +49,7 @@ def main() -> None:
     trainer.gae_advantages = timed("GAE", trainer.gae_advantages)
     trainer.ppo_update = timed("PPO update (10 epochs x 32 minibatches)", trainer.ppo_update)
 
-    iterations, start, first_end = 0, time.perf_counter(), 0.0
+    iterations, first_end = 0, 0.0
     for event in train(TrainConfig(env_id=args.env, total_steps=args.steps, seed=1)):
         if isinstance(event, Metrics):
             iterations += 1
@@ -68,7 +68,6 @@ def main() -> None:
     print(
         f"  env-steps/s {2048 * measured / wall:.0f}; acting + env step {1000 * collect / measured:.1f} ms"
     )
-    del start
 
 
 if __name__ == "__main__":

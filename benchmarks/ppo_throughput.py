@@ -20,19 +20,15 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from ppo_returns import final_return  # benchmarks/ is on sys.path (this script's folder)
 
-from core import Metrics, TrainConfig, make_env, train
+from core import make_env
 
 
 def ours(env_id: str, steps: int, seed: int) -> tuple[float, float]:
     start = time.perf_counter()
-    returns = [
-        ep.episode_return
-        for e in train(TrainConfig(env_id=env_id, total_steps=steps, seed=seed))
-        if isinstance(e, Metrics)
-        for ep in e.episodes
-    ]
-    return steps / (time.perf_counter() - start), float(np.mean(returns[-20:]))
+    final = final_return(env_id, steps, seed)
+    return steps / (time.perf_counter() - start), final
 
 
 REPO = Path(__file__).resolve().parent.parent

@@ -9,7 +9,7 @@ import torch
 from core.config import PPOConfig
 from core.rl.adam import Adam, views_like
 from core.rl.networks import ActorCritic
-from core.rl.ppo_gradient import Minibatch, ppo_loss_gradient
+from core.rl.ppo_gradient import GradientTargets, Minibatch, ppo_loss_gradient
 
 
 def clipped_surrogate_loss(
@@ -92,9 +92,10 @@ def ppo_update(
     flat_grad = torch.zeros(
         sum(p.numel() for p in params), dtype=params[0].dtype, device=params[0].device
     )
-    grads: dict[torch.Tensor, torch.Tensor] = dict(
-        zip(params, views_like(flat_grad, params), strict=True)
-    )
+    grad_views = views_like(flat_grad, params)
+    targets = GradientTargets.of(agent, dict(zip(params, grad_views, strict=True)))
+    for param, view in zip(params, grad_views, strict=True):
+        param.grad = view  # rewritten in place by every minibatch; the optimiser reads it there
     vclip = config.clip_coef if config.clip_value_loss else None
     primary = batch.primary_returns is not None and batch.primary_values is not None
     if primary:
@@ -131,13 +132,11 @@ def ppo_update(
                     clip_value_loss=config.clip_value_loss,
                     ent_coef=config.ent_coef,
                     vf_coef=config.vf_coef,
-                    grads=grads,
+                    grads=targets,
                 )
                 # ‖g‖ clipped to max_grad_norm (torch's clip_grad_norm_, over the one buffer).
                 total_norm = torch.linalg.vector_norm(flat_grad)
                 flat_grad.mul_(torch.clamp(config.max_grad_norm / (total_norm + 1e-6), max=1.0))
-            for param in params:
-                param.grad = grads[param]
             optimizer.step()
             if records:
                 with torch.no_grad():

@@ -15,6 +15,7 @@ checks every piece against autograd on the reference losses, in float64.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -60,6 +61,35 @@ def layers_of(net: nn.Sequential) -> list[tuple[nn.Linear, str | None]]:
         else:
             raise TypeError(f"not an MLP of Linear and Tanh/ReLU layers: {module!r}")
     return pairs
+
+
+@dataclass(frozen=True)
+class GradientTargets:
+    """Where :func:`ppo_loss_gradient` writes ∂L/∂θ: each MLP's layers with the tensors for their ∂L/∂W and
+    ∂L/∂b, and ∂L/∂log σ. Built once per update (the layers and the tensors stay the same across minibatches)."""
+
+    actor: list[tuple[nn.Linear, str | None]]
+    critic: list[tuple[nn.Linear, str | None]]
+    actor_weights: list[torch.Tensor]
+    actor_biases: list[torch.Tensor]
+    critic_weights: list[torch.Tensor]
+    critic_biases: list[torch.Tensor]
+    log_std: torch.Tensor | None
+    """None for a categorical policy (no log σ)."""
+
+    @classmethod
+    def of(cls, agent: ActorCritic, grads: Mapping[torch.Tensor, torch.Tensor]) -> GradientTargets:
+        """The targets ``grads[param]`` for every trainable parameter of ``agent``."""
+        actor, critic = layers_of(agent.actor), layers_of(agent.critic)
+        return cls(
+            actor=actor,
+            critic=critic,
+            actor_weights=[grads[linear.weight] for linear, _ in actor],
+            actor_biases=[grads[linear.bias] for linear, _ in actor],
+            critic_weights=[grads[linear.weight] for linear, _ in critic],
+            critic_biases=[grads[linear.bias] for linear, _ in critic],
+            log_std=None if agent.discrete else grads[agent.log_std],
+        )
 
 
 def mlp_forward_keeping(
@@ -154,15 +184,14 @@ def ppo_loss_gradient(
     clip_value_loss: bool,
     ent_coef: float,
     vf_coef: float,
-    grads: dict[torch.Tensor, torch.Tensor],
+    grads: GradientTargets,
 ) -> Forward:
-    """∂L/∂θ for every trainable parameter of ``agent``, written into ``grads[param]`` (one tensor each, the
-    parameter's shape); returns the forward pass's log-probabilities, entropies and values (the loss's terms
-    are ``core.rl.ppo``'s functions of them). Needs no autograd graph: call it under ``torch.no_grad()``.
+    """∂L/∂θ for every trainable parameter of ``agent``, written into ``grads``' tensors; returns the forward
+    pass's log-probabilities, entropies and values (the loss's terms are ``core.rl.ppo``'s functions of them).
+    Needs no autograd graph: call it under ``torch.no_grad()``.
     """
     n = minibatch.obs.shape[0]
-    actor, critic = layers_of(agent.actor), layers_of(agent.critic)
-    out, actor_inputs = mlp_forward_keeping(actor, minibatch.obs)
+    out, actor_inputs = mlp_forward_keeping(grads.actor, minibatch.obs)
 
     if agent.discrete:
         log_softmax = torch.log_softmax(out, dim=-1)
@@ -195,12 +224,14 @@ def ppo_loss_gradient(
         weighted_z = grad_log_prob.unsqueeze(-1) * z
         grad_out = weighted_z * inv_std
         # ∂ log π/∂ log σ = z² − 1;  the entropy Σ (log σ + const) adds −c_H to each log σ.
-        torch.sub((weighted_z * z).sum(0), grad_log_prob.sum(), out=grads[agent.log_std])
+        log_std_grad = grads.log_std
+        assert log_std_grad is not None
+        torch.sub((weighted_z * z).sum(0), grad_log_prob.sum(), out=log_std_grad)
         if ent_coef != 0.0:
-            grads[agent.log_std] -= ent_coef
+            log_std_grad.sub_(ent_coef)
         entropy = (log_std + 0.5 * (1.0 + LOG_2PI)).sum()
 
-    values, critic_inputs = mlp_forward_keeping(critic, minibatch.obs)
+    values, critic_inputs = mlp_forward_keeping(grads.critic, minibatch.obs)
     old_values, returns = minibatch.old_values, minibatch.returns
     if old_values.dim() == 1:
         old_values, returns = old_values.unsqueeze(-1), returns.unsqueeze(-1)
@@ -211,18 +242,12 @@ def ppo_loss_gradient(
         clip_coef=clip_coef if clip_value_loss else None,
     )
 
+    mlp_backward(grads.actor, actor_inputs, grad_out, grads.actor_weights, grads.actor_biases)
     mlp_backward(
-        actor,
-        actor_inputs,
-        grad_out,
-        [grads[linear.weight] for linear, _ in actor],
-        [grads[linear.bias] for linear, _ in actor],
-    )
-    mlp_backward(
-        critic,
+        grads.critic,
         critic_inputs,
         grad_values * vf_coef,
-        [grads[linear.weight] for linear, _ in critic],
-        [grads[linear.bias] for linear, _ in critic],
+        grads.critic_weights,
+        grads.critic_biases,
     )
     return Forward(log_prob=log_prob, entropy=entropy, values=values)

@@ -9,7 +9,7 @@ from core.config import PPOConfig
 from core.rl.adam import Adam
 from core.rl.networks import ActorCritic
 from core.rl.ppo import PPOBatch, clipped_surrogate_loss, ppo_update, value_loss
-from core.rl.ppo_gradient import Minibatch, ppo_loss_gradient
+from core.rl.ppo_gradient import GradientTargets, Minibatch, ppo_loss_gradient
 
 N, OBS_DIM = 48, 5
 
@@ -97,7 +97,7 @@ def test_the_gradient_is_autograds_of_the_reference_loss(
             clip_value_loss=clip_value_loss,
             ent_coef=ent_coef,
             vf_coef=0.7,
-            grads=grads,
+            grads=GradientTargets.of(agent, grads),
         )
     for param, want in zip(params, expected, strict=True):
         torch.testing.assert_close(grads[param], want, rtol=1e-10, atol=1e-12)
@@ -133,7 +133,13 @@ def test_any_depth_of_mlp(hidden: tuple[int, ...]) -> None:
     grads = {p: torch.empty_like(p) for p in params}
     with torch.no_grad():
         ppo_loss_gradient(
-            agent, mb, clip_coef=0.2, clip_value_loss=True, ent_coef=0.0, vf_coef=0.5, grads=grads
+            agent,
+            mb,
+            clip_coef=0.2,
+            clip_value_loss=True,
+            ent_coef=0.0,
+            vf_coef=0.5,
+            grads=GradientTargets.of(agent, grads),
         )
     for param, want in zip(params, expected, strict=True):
         torch.testing.assert_close(grads[param], want, rtol=1e-10, atol=1e-12)
