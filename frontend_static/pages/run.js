@@ -162,12 +162,18 @@ class RunPage {
     }
   }
 
+  /** The step of a series' newest point (-Infinity when it has none). */
+  lastStep(key) {
+    const s = this.series.get(key);
+    return s && s.steps.length ? s.steps[s.steps.length - 1] : -Infinity;
+  }
+
   ingestMetrics(metrics) {
     for (const [key, s] of Object.entries(metrics.series)) {
       const existing = this.series.get(key);
       if (!existing) this.series.set(key, { steps: s.steps, values: s.values });
       else {
-        const last = existing.steps.length ? existing.steps[existing.steps.length - 1] : -Infinity;
+        const last = this.lastStep(key);
         s.steps.forEach((step, i) => {
           if (step > last) {
             existing.steps.push(step);
@@ -474,14 +480,21 @@ class RunPage {
     const data = event.data;
     if (data.run_id !== this.runId) return;
     switch (event.kind) {
-      case "metrics":
-        if (data.env_steps <= this.loadedUpTo) return; // already in what was fetched
-        for (const [key, value] of Object.entries(data.values)) this.push(key, data.env_steps, value);
-        for (const episode of data.episodes || []) {
-          this.push(EPISODE_RETURN, episode.env_steps, episode.return);
-          this.push("episode/length", episode.env_steps, episode.length);
+      case "metrics": {
+        // Each series takes the points newer than its own last one: the first paint's series come in answers
+        // of different moments, so a point can be in one answer and missing from another.
+        for (const [key, value] of Object.entries(data.values)) {
+          if (data.env_steps > this.lastStep(key)) this.push(key, data.env_steps, value);
         }
-        this.loadedUpTo = data.env_steps;
+        const returnsUpTo = this.lastStep(EPISODE_RETURN);
+        const lengthsUpTo = this.lastStep("episode/length");
+        for (const episode of data.episodes || []) {
+          if (episode.env_steps > returnsUpTo) this.push(EPISODE_RETURN, episode.env_steps, episode.return);
+          if (episode.env_steps > lengthsUpTo) this.push("episode/length", episode.env_steps, episode.length);
+        }
+        this.scheduleRedraw();
+        this.loadedUpTo = Math.max(this.loadedUpTo, data.env_steps);
+        if (data.env_steps <= (this.run.env_steps ?? -1)) return; // the run as fetched already counts it
         this.scheduleVerdicts();
         this.zMap?.refreshCheckpoints();
         Object.assign(this.run, {
@@ -496,8 +509,8 @@ class RunPage {
           },
         });
         this.renderStatus();
-        this.scheduleRedraw();
         break;
+      }
       case "status":
         this.run.status = data.status;
         this.run.error = data.error;

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 from playwright.sync_api import Locator, Page, expect
+from playwright.sync_api import TimeoutError as PlaywrightTimeoutError
 
 pytestmark = pytest.mark.browser
 
@@ -43,7 +44,13 @@ def wait_for_curve(page: Page, chart_id: str, timeout: float = 10_000) -> None:
     """Wait (polling in the page, no sleep) until the chart's canvas shows a curve. The canvas is looked up at
     each poll: a chart whose set of curves changes (its episodes come before its first iteration) is rebuilt."""
     selector = f'[data-chart="{chart_id}"] canvas'
-    page.wait_for_function(HAS_CURVE_JS, arg=selector, timeout=timeout)
+    try:
+        page.wait_for_function(HAS_CURVE_JS, arg=selector, timeout=timeout)
+    except PlaywrightTimeoutError:
+        points = page.locator(f'[data-chart="{chart_id}"] .chart').get_attribute("data-points")
+        raise AssertionError(
+            f"chart {chart_id!r} drew no curve within {timeout / 1000:.0f} s; it holds {points} points"
+        ) from None
 
 
 def fill_run_form(page: Page, *, steps: int, seed: int) -> None:

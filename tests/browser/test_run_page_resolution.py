@@ -142,3 +142,68 @@ def test_the_compare_page_draws_reductions_tabulates_exact_numbers_and_zoom_load
             timeout=30_000,
         )
         assert console.errors == [], console.errors
+
+
+def record_iterations(database_url: str, run_id: int, iterations: range) -> None:
+    """Iterations of a run with one helper ``upright``: a loss, the return and the helper's weight at each."""
+    engine = make_engine(database_url)
+    with Session(engine) as session, session.begin():
+        for i in iterations:
+            values = {
+                "rollout/episode_return": 10.0 * i,
+                "train/policy_loss": (-1.0) ** i,
+                "shaping/helper_weight_mean/upright": 1.0 - 0.01 * i,
+            }
+            event = core.Metrics(iteration=i, env_steps=64 * i, values=values)
+            record_metrics(session=session, run_id=run_id, event=event)
+    engine.dispose()
+
+
+def test_points_recorded_while_the_helper_series_load_reach_every_chart(
+    make_settings: Callable[..., Settings],
+    make_live_server: Any,
+    idle_runner: Any,
+    make_page: Callable[[], Page],
+    console: Any,
+) -> None:
+    """The first paint asks for the base charts' series, then for the helpers' series in a second answer of a
+    later moment. Iterations recorded between the two answers stream to the page: each chart keeps them,
+    although the helper answer already holds them (the base series' answer does not)."""
+    settings = make_settings()
+    with make_live_server(settings, idle_runner) as server:
+        helpers = [{"name": "upright", "expression": "1 - abs(theta)"}]
+        run = post_run(server.url, method="implicit", helpers=helpers)
+        record_iterations(settings.database_url, run["id"], range(1, 2))
+
+        page = make_page()
+        held: list[Route] = []
+
+        def hold_the_helper_series(route: Route) -> None:
+            url = route.request.url
+            if "max_points=" in url and "upright" in url:
+                held.append(route)  # answered once more iterations are recorded
+            else:
+                route.continue_()
+
+        page.route("**/api/runs/*/metrics*", hold_the_helper_series)
+        page.goto(f"{server.url}/#/runs/{run['id']}")
+        wait_until(lambda: page.wait_for_timeout(50) or held, timeout=30)
+        record_iterations(settings.database_url, run["id"], range(2, 9))
+        held[0].continue_()
+
+        charts = ("return", "policy-loss", "helper-upright")
+
+        def points_drawn() -> dict[str, str | None]:
+            page.wait_for_timeout(50)
+            return {
+                chart: page.locator(f'[data-chart="{chart}"] .chart').get_attribute("data-points")
+                for chart in charts
+            }
+
+        try:
+            wait_until(lambda: set(points_drawn().values()) == {"8"}, timeout=30)
+        except AssertionError:
+            raise AssertionError(
+                f"points drawn per chart, of 8 recorded: {points_drawn()}"
+            ) from None
+        assert console.errors == [], console.errors
