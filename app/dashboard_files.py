@@ -6,6 +6,10 @@ and a third of a second for the page; these answers are a dictionary lookup. Eac
 again when its modification time changes, so an edited file is served as edited (a new file needs a restart).
 Browsers revalidate every load (``Cache-Control: no-cache``) and get ``304 Not Modified`` for what they hold,
 so an upgraded dashboard is never mixed with a cached older module.
+
+``dashboard.js`` (and its source map) is no file: it is every module the page uses, joined by
+:mod:`app.dashboard_bundle` on the first request and again when one of them changes, so a first visit makes
+one request for its code where it made twenty.
 """
 
 from __future__ import annotations
@@ -21,7 +25,11 @@ from starlette.exceptions import HTTPException
 from starlette.responses import Response
 from starlette.types import Receive, Scope, Send
 
+from app.dashboard_bundle import Bundle, build_bundle
+
 INDEX = "index.html"
+BUNDLE = "dashboard.js"
+BUNDLE_MAP = "dashboard.js.map"
 TYPES = {".js": "text/javascript; charset=utf-8", ".css": "text/css; charset=utf-8"}
 """Content types that must not depend on the machine's mime database (modules need a JavaScript type)."""
 
@@ -46,8 +54,36 @@ class DashboardFiles:
             if path.is_file()
         }
         self._files: dict[str, _File] = {}
+        self._bundle: tuple[tuple[int, ...], Bundle, _File, _File] | None = None
+
+    def _modification_times(self, names: tuple[str, ...]) -> tuple[int, ...]:
+        times = []
+        for name in names:
+            try:
+                times.append(os.stat(self.directory / name).st_mtime_ns)
+            except OSError:
+                times.append(-1)  # gone: the next build says which import names no file
+        return tuple(times)
+
+    def _load_bundle(self, name: str) -> _File:
+        if self._bundle is not None:
+            times, bundle, script, source_map = self._bundle
+            if self._modification_times(bundle.modules) == times:
+                return script if name == BUNDLE else source_map
+        bundle = build_bundle(self.directory)
+        times = self._modification_times(bundle.modules)
+        script_body = f"{bundle.script}//# sourceMappingURL={BUNDLE_MAP}\n".encode()
+        map_body = bundle.source_map.encode()
+        script = _File(script_body, 0, TYPES[".js"], f'"{hashlib.sha1(script_body).hexdigest()}"')
+        source_map = _File(
+            map_body, 0, "application/json", f'"{hashlib.sha1(map_body).hexdigest()}"'
+        )
+        self._bundle = (times, bundle, script, source_map)
+        return script if name == BUNDLE else source_map
 
     def _load(self, name: str) -> _File | None:
+        if name in (BUNDLE, BUNDLE_MAP):
+            return self._load_bundle(name)
         path = self._paths.get(name)
         if path is None:
             return None

@@ -59,19 +59,30 @@ function browserUrl(path, params = {}) {
   return withQuery(path, token ? { ...params, token } : params);
 }
 
+/** The answer index.html asked for early to this GET, once (then later requests ask the server again). */
+function takeEarlyAnswer(url) {
+  const early = window.rewardlabEarlyAnswers;
+  const answer = early?.get(url);
+  if (answer) early.delete(url);
+  return answer;
+}
+
 async function request(method, path, { body, params, signal } = {}) {
   const headers = { Accept: "application/json" };
   if (body !== undefined) headers["Content-Type"] = "application/json";
   const token = getToken();
   if (token) headers.Authorization = `Bearer ${token}`;
+  const url = withQuery(path, params);
   let response;
   try {
-    response = await fetch(withQuery(path, params), {
-      method,
-      headers,
-      body: body === undefined ? undefined : JSON.stringify(body),
-      signal,
-    });
+    const early = method === "GET" && !signal ? takeEarlyAnswer(url) : undefined;
+    response = await (early ??
+      fetch(url, {
+        method,
+        headers,
+        body: body === undefined ? undefined : JSON.stringify(body),
+        signal,
+      }));
   } catch (error) {
     if (error.name === "AbortError") throw error;
     throw new ApiError(0, String(error));

@@ -114,6 +114,9 @@ class RunPage {
     // Live points are held until every series is loaded, so none lands before its history.
     this.liveEvents.ready();
     this.scheduleRedraw();
+    // The answers above may predate the event stream (index.html asks for them while the page loads): once
+    // the stream is live, one more request brings what a run still training stored in between.
+    if (ACTIVE.has(this.run.status)) events.whenLive().then(() => this.destroyed || this.refresh());
     if (answers.some((answer) => Object.values(answer.series).some((s) => s.points !== null && s.points !== undefined))) {
       this.loadFullResolution(keys);
     }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import warnings
 from pathlib import Path
 
@@ -89,3 +90,32 @@ def test_browsers_revalidate_and_an_edited_file_is_served_as_edited(site: Path):
     edited = client.get("/app.js", headers={"If-None-Match": etag})
     assert edited.status_code == 200 and edited.text == "export const a = 3;\n"
     assert edited.headers["etag"] != etag
+
+
+def test_the_bundle_is_built_from_the_modules_and_again_when_one_changes(site: Path):
+    (site / "app.js").write_text('import { b } from "./pages/run.js";\nexport const a = b;\n')
+    client = client_of(site)
+    first = client.get("/dashboard.js")
+    assert first.status_code == 200
+    assert first.headers["content-type"] == "text/javascript; charset=utf-8"
+    assert 'factories.set("pages/run.js"' in first.text and "const b = 2;" in first.text
+    assert first.text.endswith("//# sourceMappingURL=dashboard.js.map\n")
+    source_map = client.get("/dashboard.js.map").json()
+    assert [s["map"]["sources"] for s in source_map["sections"]] == [["pages/run.js"], ["app.js"]]
+    etag = first.headers["etag"]
+    assert client.get("/dashboard.js", headers={"If-None-Match": etag}).status_code == 304
+    path = site / "pages" / "run.js"
+    path.write_text("export const b = 3;\n")
+    stat = path.stat()
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000_000))
+    edited = client.get("/dashboard.js", headers={"If-None-Match": etag})
+    assert edited.status_code == 200 and "const b = 3;" in edited.text
+
+
+def test_the_dashboard_page_loads_its_code_as_one_bundle():
+    index = (find_frontend_dir() / "index.html").read_text()
+    scripts = re.findall(r"<script[^>]*\bsrc=\"([^\"]+)\"", index)
+    assert scripts == ["dashboard.js"]
+    assert "modulepreload" not in index
+    bundle = client_of(find_frontend_dir()).get("/dashboard.js")
+    assert bundle.status_code == 200 and 'factories.set("pages/run.js"' in bundle.text

@@ -200,8 +200,13 @@ def test_the_installed_service_serves_the_dashboard(served):
     assert page.status_code == 200
     assert page.text == index
     vendored = re.findall(r'(?:href|src)="(vendor/[^"]+)"', index)
-    assert "vendor/uplot/uPlot.esm.js" in vendored
-    for asset in vendored:
+    assert "vendor/uplot/uPlot.min.css" in vendored
+    for asset in [*vendored, "vendor/uplot/uPlot.esm.js"]:
         response = httpx.get(f"{served}/{asset}", timeout=10)
         assert response.status_code == 200, asset
         assert response.content == (FRONTEND / asset).read_bytes(), asset
+    # The page's code: the installed modules, uPlot's among them, joined by the installed service.
+    bundle = httpx.get(f"{served}/dashboard.js", timeout=10)
+    assert bundle.status_code == 200
+    assert 'factories.set("vendor/uplot/uPlot.esm.js"' in bundle.text
+    assert 'factories.set("pages/run.js"' in bundle.text

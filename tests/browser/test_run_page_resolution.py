@@ -207,3 +207,58 @@ def test_points_recorded_while_the_helper_series_load_reach_every_chart(
                 f"points drawn per chart, of 8 recorded: {points_drawn()}"
             ) from None
         assert console.errors == [], console.errors
+
+
+def test_a_run_page_asks_for_its_first_data_once_and_catches_up_once_the_stream_is_live(
+    make_settings: Callable[..., Settings],
+    make_live_server: Any,
+    idle_runner: Any,
+    make_page: Callable[[], Page],
+    console: Any,
+) -> None:
+    """index.html asks for the run and its first metrics before the page's script runs, and the page uses those
+    answers (one request each). They predate the event stream: iterations stored before the stream is live
+    reach the charts by one more request once it is."""
+    settings = make_settings()
+    with make_live_server(settings, idle_runner) as server:
+        helpers = [{"name": "upright", "expression": "1 - abs(theta)"}]
+        run = post_run(server.url, method="implicit", helpers=helpers)
+        record_iterations(settings.database_url, run["id"], range(1, 2))
+
+        page = make_page()
+        requested: list[str] = []
+        page.on("request", lambda request: requested.append(request.url))
+        held: list[Route] = []
+        page.route("**/api/events*", held.append)  # the stream connects once released below
+        page.goto(f"{server.url}/#/runs/{run['id']}")
+        chart = page.locator('[data-chart="policy-loss"] .chart')
+        wait_until(
+            lambda: page.wait_for_timeout(50) or chart.get_attribute("data-points") == "1",
+            timeout=30,
+        )
+        record_iterations(settings.database_url, run["id"], range(2, 9))
+        wait_until(lambda: page.wait_for_timeout(50) or held, timeout=30)
+        for route in held:
+            route.continue_()
+
+        def points_drawn() -> dict[str, str | None]:
+            page.wait_for_timeout(50)
+            return {
+                name: page.locator(f'[data-chart="{name}"] .chart').get_attribute("data-points")
+                for name in ("return", "policy-loss", "helper-upright")
+            }
+
+        try:
+            wait_until(lambda: set(points_drawn().values()) == {"8"}, timeout=30)
+        except AssertionError:
+            raise AssertionError(
+                f"points drawn per chart, of 8 recorded: {points_drawn()}"
+            ) from None
+        first_paint = [
+            url
+            for url in requested
+            if "/metrics?keys=rollout%2Fepisode_return" in url and "max_points=" in url
+        ]
+        assert len(first_paint) == 1, first_paint
+        assert requested.count(f"{server.url}/api/methods") == 1
+        assert console.errors == [], console.errors
