@@ -159,6 +159,23 @@ def record_iterations(database_url: str, run_id: int, iterations: range) -> None
     engine.dispose()
 
 
+def expect_every_chart_to_draw_8_points(page: Page) -> None:
+    """The charts of :func:`record_iterations`' series come to hold iterations 1-8 (Playwright answers the
+    page's requests while this waits)."""
+
+    def points_drawn() -> dict[str, str | None]:
+        page.wait_for_timeout(50)
+        return {
+            name: page.locator(f'[data-chart="{name}"] .chart').get_attribute("data-points")
+            for name in ("return", "policy-loss", "helper-upright")
+        }
+
+    try:
+        wait_until(lambda: set(points_drawn().values()) == {"8"}, timeout=30)
+    except AssertionError:
+        raise AssertionError(f"points drawn per chart, of 8 recorded: {points_drawn()}") from None
+
+
 def test_points_recorded_while_the_helper_series_load_reach_every_chart(
     make_settings: Callable[..., Settings],
     make_live_server: Any,
@@ -191,21 +208,7 @@ def test_points_recorded_while_the_helper_series_load_reach_every_chart(
         record_iterations(settings.database_url, run["id"], range(2, 9))
         held[0].continue_()
 
-        charts = ("return", "policy-loss", "helper-upright")
-
-        def points_drawn() -> dict[str, str | None]:
-            page.wait_for_timeout(50)
-            return {
-                chart: page.locator(f'[data-chart="{chart}"] .chart').get_attribute("data-points")
-                for chart in charts
-            }
-
-        try:
-            wait_until(lambda: set(points_drawn().values()) == {"8"}, timeout=30)
-        except AssertionError:
-            raise AssertionError(
-                f"points drawn per chart, of 8 recorded: {points_drawn()}"
-            ) from None
+        expect_every_chart_to_draw_8_points(page)
         assert console.errors == [], console.errors
 
 
@@ -241,19 +244,7 @@ def test_a_run_page_asks_for_its_first_data_once_and_catches_up_once_the_stream_
         for route in held:
             route.continue_()
 
-        def points_drawn() -> dict[str, str | None]:
-            page.wait_for_timeout(50)
-            return {
-                name: page.locator(f'[data-chart="{name}"] .chart').get_attribute("data-points")
-                for name in ("return", "policy-loss", "helper-upright")
-            }
-
-        try:
-            wait_until(lambda: set(points_drawn().values()) == {"8"}, timeout=30)
-        except AssertionError:
-            raise AssertionError(
-                f"points drawn per chart, of 8 recorded: {points_drawn()}"
-            ) from None
+        expect_every_chart_to_draw_8_points(page)
         first_paint = [
             url
             for url in requested
