@@ -286,7 +286,14 @@ def _rewrite_imports(source: _Source) -> list[tuple[int, int, str]]:
             source.statements.append((match.start(), match.end(), replacement))
             imports.append((match.start(), match.end(), target))
     imports.sort()
-    # A module's imports all run before its body. They stay in place, so only comments may sit between them.
+    # A module's imports all run before its body. They stay in place, so only comments may come before or
+    # between them.
+    if imports and source.code[: imports[0][0]].strip(" \t\n;"):
+        before = source.code[: imports[0][0]]
+        offset = len(before) - len(before.lstrip(" \t\n;"))
+        raise BundleError(
+            f"{source.where(offset)}: code before an import statement; imports go first"
+        )
     for (_, end, _), (next_start, _, _) in itertools.pairwise(imports):
         between = source.code[end:next_start]
         if between.strip():

@@ -205,6 +205,10 @@ def test_each_bundled_line_is_where_the_source_map_says(tmp_path: Path) -> None:
             "main.js:2: code between import statements",
         ),
         (
+            {"main.js": '"use strict";\n// why\nrun();\nimport { a } from "./b.js";\n', "b.js": ""},
+            "main.js:3: code before an import statement",
+        ),
+        (
             {"main.js": 'import { a as } from "./b.js";\n', "b.js": ""},
             "main.js:1: cannot bundle the binding 'a as'",
         ),
