@@ -25,7 +25,7 @@ from starlette.exceptions import HTTPException
 from starlette.responses import Response
 from starlette.types import Receive, Scope, Send
 
-from app.dashboard_bundle import Bundle, build_bundle
+from app.dashboard_bundle import build_bundle
 
 INDEX = "index.html"
 BUNDLE = "dashboard.js"
@@ -41,6 +41,10 @@ class _File:
     content_type: str
     etag: str
 
+    @classmethod
+    def of(cls, body: bytes, mtime_ns: int, content_type: str) -> _File:
+        return cls(body, mtime_ns, content_type, f'"{hashlib.sha1(body).hexdigest()}"')
+
 
 class DashboardFiles:
     """An ASGI app serving every file under ``directory`` (as found at start) at its relative path; a folder's
@@ -54,7 +58,8 @@ class DashboardFiles:
             if path.is_file()
         }
         self._files: dict[str, _File] = {}
-        self._bundle: tuple[tuple[int, ...], Bundle, _File, _File] | None = None
+        self._bundle: tuple[tuple[str, ...], tuple[int, ...], _File, _File] | None = None
+        """(the modules in it, their modification times, the script, its source map)"""
 
     def _modification_times(self, names: tuple[str, ...]) -> tuple[int, ...]:
         times = []
@@ -66,20 +71,16 @@ class DashboardFiles:
         return tuple(times)
 
     def _load_bundle(self, name: str) -> _File:
-        if self._bundle is not None:
-            times, bundle, script, source_map = self._bundle
-            if self._modification_times(bundle.modules) == times:
-                return script if name == BUNDLE else source_map
-        bundle = build_bundle(self.directory)
-        times = self._modification_times(bundle.modules)
-        script_body = f"{bundle.script}//# sourceMappingURL={BUNDLE_MAP}\n".encode()
-        map_body = bundle.source_map.encode()
-        script = _File(script_body, 0, TYPES[".js"], f'"{hashlib.sha1(script_body).hexdigest()}"')
-        source_map = _File(
-            map_body, 0, "application/json", f'"{hashlib.sha1(map_body).hexdigest()}"'
-        )
-        self._bundle = (times, bundle, script, source_map)
-        return script if name == BUNDLE else source_map
+        if self._bundle is None or self._modification_times(self._bundle[0]) != self._bundle[1]:
+            bundle = build_bundle(self.directory)
+            script = f"{bundle.script}//# sourceMappingURL={BUNDLE_MAP}\n".encode()
+            self._bundle = (
+                bundle.modules,
+                self._modification_times(bundle.modules),
+                _File.of(script, 0, TYPES[".js"]),
+                _File.of(bundle.source_map.encode(), 0, "application/json"),
+            )
+        return self._bundle[2] if name == BUNDLE else self._bundle[3]
 
     def _load(self, name: str) -> _File | None:
         if name in (BUNDLE, BUNDLE_MAP):
@@ -98,7 +99,7 @@ class DashboardFiles:
         content_type = TYPES.get(path.suffix) or (
             mimetypes.guess_type(path.name)[0] or "application/octet-stream"
         )
-        loaded = _File(body, mtime_ns, content_type, f'"{hashlib.sha1(body).hexdigest()}"')
+        loaded = _File.of(body, mtime_ns, content_type)
         self._files[name] = loaded
         return loaded
 
