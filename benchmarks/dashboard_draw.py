@@ -152,7 +152,9 @@ def seed_database(database_url: str, iterations: int, keys: tuple[str, ...], run
 
 class Server:
     def __init__(self, settings: Settings, frontend: Path | None = None) -> None:
-        self.socket = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        # IPPROTO_TCP named: asyncio sets TCP_NODELAY only on a socket that says it is TCP, and without it
+        # each small answer (the run, /api/methods) waits ~40 ms for a delayed ACK, as `rewardlab serve` never does.
+        self.socket = socket.socket(socket.AF_INET, socket.SOCK_STREAM, socket.IPPROTO_TCP)
         self.socket.bind(("127.0.0.1", 0))
         self.url = f"http://127.0.0.1:{self.socket.getsockname()[1]}"
         if frontend is None:

@@ -20,6 +20,24 @@ export const PRIMARY_RETURN = "rollout/episode_return";
 /** Each episode's primary return, at the step it ended: streamed as episodes end, before their iteration. */
 export const EPISODE_RETURN = "episode/return";
 
+/** The metrics the compare page offers, its default first (index.html asks for that one early). */
+export const COMPARE_METRICS = [
+  ["rollout/episode_return", "Primary return (per iteration)"],
+  ["episode/return", "Primary return (every episode)"],
+  ["rollout/shaped_return", "Shaped return"],
+  ["rollout/episode_length", "Episode length"],
+  ["shaping/learned_gamma", "Learned discount γ_φ"],
+  ["shaping/bonus_reward_mean", "Bonus f_φ mean"],
+  ["train/policy_loss", "Policy loss"],
+  ["train/value_loss", "Value loss"],
+  ["train/entropy", "Entropy"],
+  ["train/approx_kl", "Approximate KL"],
+  ["time/steps_per_second", "Steps per second"],
+];
+
+/** A run's final value on the compare page: the mean of its last this many points. */
+export const FINAL_POINTS = 10;
+
 /** Helper `index`'s colour on the run page, its z chart and its r_h curve alike (the returns take the first two). */
 export function helperColor(index) {
   return PALETTE[(index + 2) % PALETTE.length];

@@ -1,10 +1,16 @@
-"""What the service tests and the browser tests share: test settings and a runner that trains nothing."""
+"""What the service tests and the browser tests share: test settings, a runner that trains nothing, and the app
+served on a real loopback socket."""
 
 from __future__ import annotations
 
 import contextlib
 import datetime as dt
+import json
+import socket
+import threading
 import time
+import urllib.error
+import urllib.request
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, ClassVar
@@ -12,6 +18,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 import pytest
+import uvicorn
 from sqlalchemy import update
 from sqlalchemy.orm import Session
 
@@ -37,6 +44,69 @@ def run_body(**overrides: Any) -> dict[str, Any]:
     }
     body.update(overrides)
     return body
+
+
+def loopback_listener(port: int = 0) -> socket.socket:
+    """A TCP socket bound to 127.0.0.1:``port`` (0: a free one) for uvicorn's ``sockets=``.
+
+    Made with ``IPPROTO_TCP`` named, not the default protocol 0: asyncio turns Nagle's algorithm off
+    (TCP_NODELAY) only on sockets that say they are TCP, and without it every small answer (a run, the health
+    check) waits about 40 ms for the client's delayed ACK. ``rewardlab serve`` binds its own sockets that way.
+    """
+    listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM, socket.IPPROTO_TCP)
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    listener.bind(("127.0.0.1", port))
+    return listener
+
+
+class LiveServer:
+    """The app served by uvicorn on a loopback port (``port=0``: a free one), in a thread."""
+
+    def __init__(self, app: Any, port: int = 0) -> None:
+        self.socket = loopback_listener(port)
+        self.port = self.socket.getsockname()[1]
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.server = uvicorn.Server(
+            uvicorn.Config(app, log_level="warning", timeout_graceful_shutdown=1, lifespan="on")
+        )
+        self.thread = threading.Thread(
+            target=self.server.run, kwargs={"sockets": [self.socket]}, daemon=True
+        )
+
+    def __enter__(self) -> LiveServer:
+        self.thread.start()
+        deadline = time.monotonic() + 20
+        while not self.server.started:
+            if time.monotonic() > deadline or not self.thread.is_alive():
+                raise RuntimeError("the live server did not start")
+            time.sleep(0.02)
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.server.should_exit = True
+        self.thread.join(timeout=15)
+        self.socket.close()
+
+    def get_json(self, path: str) -> Any:
+        with urllib.request.urlopen(self.url + path, timeout=10) as response:
+            return json.loads(response.read())
+
+    def post_json(self, path: str, body: Any) -> Any:
+        request = urllib.request.Request(
+            self.url + path,
+            data=json.dumps(body).encode(),
+            headers={"Content-Type": "application/json"},
+            method="POST",
+        )
+        with urllib.request.urlopen(request, timeout=10) as response:
+            return json.loads(response.read())
+
+    def has_endpoint(self, path: str) -> bool:
+        try:
+            with urllib.request.urlopen(self.url + path, timeout=10):
+                return True
+        except urllib.error.HTTPError as error:
+            return error.code != 404
 
 
 def submit(client: Any, **overrides: Any) -> int:

@@ -5,7 +5,7 @@
 import { cancelSweep, getHelperWeights, getRun, getRunMetrics, getSweep, listRuns, listSweeps } from "../api.js";
 import { getDefaultsByMethod } from "../catalog.js";
 import { LineChart, displayPoints, legendSwatch, scheduleRedraw, smoothingSlider } from "../charts.js";
-import { compareChartData, groupColor } from "../chartSpecs.js";
+import { COMPARE_METRICS, FINAL_POINTS, compareChartData, groupColor } from "../chartSpecs.js";
 import { field, h, holdUntilReady, latestOnly, setChildren } from "../dom.js";
 import { events } from "../events.js";
 import { formatValue, formatWeight } from "../format.js";
@@ -24,20 +24,6 @@ import { statusBadge, verdictBadge } from "./runs.js";
 import { MAX_WATCHED } from "./watch.js";
 
 const BASE_KEYS = ["env", "method", "helpers", "delay", "total_steps"];
-const METRICS = [
-  ["rollout/episode_return", "Primary return (per iteration)"],
-  ["episode/return", "Primary return (every episode)"],
-  ["rollout/shaped_return", "Shaped return"],
-  ["rollout/episode_length", "Episode length"],
-  ["shaping/learned_gamma", "Learned discount γ_φ"],
-  ["shaping/bonus_reward_mean", "Bonus f_φ mean"],
-  ["train/policy_loss", "Policy loss"],
-  ["train/value_loss", "Value loss"],
-  ["train/entropy", "Entropy"],
-  ["train/approx_kl", "Approximate KL"],
-  ["time/steps_per_second", "Steps per second"],
-];
-const FINAL_POINTS = 10;
 const VERDICT_REFRESH_MS = 10000;
 
 /**
@@ -144,7 +130,7 @@ class ComparePage {
     this.sweep = null;
     this.query = query;
     this.navigate = navigate;
-    this.metric = query.get("metric") || METRICS[0][0];
+    this.metric = query.get("metric") || COMPARE_METRICS[0][0];
     this.smoothing = query.has("smoothing") ? Number(query.get("smoothing")) : 0.6;
     this.showRuns = query.get("individual") !== "0";
     this.statistic = query.get("statistic") === "mean" ? "mean" : "iqm";
@@ -289,7 +275,7 @@ class ComparePage {
   }
 
   metricOptions() {
-    const options = [...METRICS];
+    const options = [...COMPARE_METRICS];
     const helperNames = this.helperNames();
     for (const name of helperNames) {
       options.push([`shaping/helper_weight_mean/${name}`, `Helper weight z mean: ${name}`]);

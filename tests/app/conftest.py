@@ -7,22 +7,25 @@ fresh SQLite file, and on a fresh database of the session's PostgreSQL server. U
 
 from __future__ import annotations
 
-import socket
-import threading
 import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
-import uvicorn
 from sqlalchemy.orm import Session
 
 from app.config import Settings
 from app.db.engine import make_engine
 from app.main import create_app
 from tests.postgres_server import PostgresServer, PostgresUnavailableError
-from tests.service_fixtures import FakeRunner, fresh_store_url, service_settings, wait_until
+from tests.service_fixtures import (
+    FakeRunner,
+    LiveServer,
+    fresh_store_url,
+    service_settings,
+    wait_until,
+)
 
 with warnings.catch_warnings():
     # starlette 1.10 deprecates its httpx-based TestClient; it still works, and is what FastAPI documents.
@@ -141,32 +144,6 @@ def wait_for_status() -> Callable[..., dict[str, Any]]:
             ) from None
 
     return wait
-
-
-class LiveServer:
-    """The app served by uvicorn on a free loopback port, in a thread."""
-
-    def __init__(self, app: Any) -> None:
-        self.socket = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self.socket.bind(("127.0.0.1", 0))
-        self.port = self.socket.getsockname()[1]
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.server = uvicorn.Server(
-            uvicorn.Config(app, log_level="warning", timeout_graceful_shutdown=1, lifespan="on")
-        )
-        self.thread = threading.Thread(
-            target=self.server.run, kwargs={"sockets": [self.socket]}, daemon=True
-        )
-
-    def __enter__(self) -> LiveServer:
-        self.thread.start()
-        wait_until(lambda: self.server.started, timeout=10)
-        return self
-
-    def __exit__(self, *_exc: object) -> None:
-        self.server.should_exit = True
-        self.thread.join(timeout=10)
-        self.socket.close()
 
 
 @pytest.fixture

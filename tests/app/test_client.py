@@ -17,8 +17,7 @@ UPRIGHT = "-0.1 * (abs(theta) < 0.05)"
 def trained(tmp_path_factory):
     """A real service (two worker slots) and one implicit run followed to its end by ``Client.wait``."""
     from app.main import create_app
-    from tests.app.conftest import LiveServer
-    from tests.service_fixtures import service_settings
+    from tests.service_fixtures import LiveServer, service_settings
 
     root = tmp_path_factory.mktemp("client")
     settings = service_settings(root)

@@ -13,7 +13,8 @@ import pytest
 from playwright.sync_api import Page, expect
 
 from app.config import Settings
-from tests.browser.conftest import ARTIFACTS, LiveServer
+from tests.browser.conftest import ARTIFACTS
+from tests.service_fixtures import LiveServer
 
 pytestmark = pytest.mark.browser
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import Page, expect
 
-from tests.browser.conftest import LiveServer
+from tests.service_fixtures import LiveServer
 
 pytestmark = pytest.mark.browser
 

@@ -103,11 +103,19 @@ def test_the_compare_page_draws_reductions_tabulates_exact_numbers_and_zoom_load
         steps = 64 * np.arange(1, ITERATIONS + 1)
 
         page = make_page()
+        requested: list[str] = []
+        page.on("request", lambda request: requested.append(request.url))
         ids = ",".join(str(run["id"]) for run in runs)
         page.goto(f"{server.url}/#/compare?runs={ids}&metric=rollout/episode_return")
         chart = page.locator(".chart").first
         drawn = wait_until(lambda: int(chart.get_attribute("data-points") or 0), timeout=30)
         assert 0 < drawn < ITERATIONS  # the reductions' steps, not every iteration's
+        # index.html asked for the first paint's data early (each run, its series, the methods), and the page
+        # took every one of those answers instead of asking again.
+        assert page.evaluate("() => [...window.rewardlabEarlyAnswers.keys()]") == []
+        for run in runs:
+            first_paint = [u for u in requested if f"/api/runs/{run['id']}/metrics?" in u]
+            assert len(first_paint) == 1 and "final_points=10" in first_paint[0], first_paint
         for run in runs:
             cells = page.locator(
                 "tr", has=page.get_by_role("link", name=f"Run {run['id']}", exact=True)

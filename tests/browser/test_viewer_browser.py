@@ -33,8 +33,10 @@ HOPPER_RUN = {
     "seed": 1,
     "config": TINY,
 }
-VIEWPORT = {"width": 960, "height": 600}
+VIEWPORT = {"width": 720, "height": 450}
 """Small pages for the viewer: software WebGL's cost grows with the pixels."""
+WATCH_VIEWPORT = {"width": 1200, "height": 700}
+"""The smallest page that holds the Watch page's two viewers side by side."""
 MIN_COLOURS = 64
 """Distinct colours a drawn scene shows at least (a blank canvas has one)."""
 MIN_STD = 6.0
@@ -158,7 +160,7 @@ def test_a_designer_maps_z_opens_the_3d_view_downloads_a_video_clones_and_watche
         expect(page.locator(".expr-input")).to_have_value("-abs(torso_angle)")
 
         # Ours and PPO side by side: each rollout plays in its own viewer, on its own port.
-        page.set_viewport_size({"width": 1600, "height": 900})
+        page.set_viewport_size(WATCH_VIEWPORT)
         page.goto(f"{server.url}/#/compare?runs={ours['id']},{ppo['id']}")
         page.get_by_role("link", name="Watch side by side").click()
         expect(page).to_have_url(re.compile(rf"#/watch\?runs={ours['id']},{ppo['id']}$"))
@@ -188,7 +190,9 @@ def test_a_designer_maps_z_opens_the_3d_view_downloads_a_video_clones_and_watche
 
         # viser's own client replays the recording without the live viewer: it fetches the recording and
         # draws into its canvas (rendering checked above for the live viewer; a replay animates, so skip
-        # the slow software-rendered screenshots here).
+        # the slow software-rendered screenshots here). The Watch page closes first: its two viewers keep
+        # redrawing in software, which would slow the replay's page several times over.
+        page.close()
         replay_page = make_page()
         replay_page.set_viewport_size(VIEWPORT)
         with replay_page.expect_response(re.compile(r"/recording\.viser")) as response_info:
@@ -197,7 +201,6 @@ def test_a_designer_maps_z_opens_the_3d_view_downloads_a_video_clones_and_watche
         assert recording.ok and len(recording.body()) > 1000
         replay_page.locator("canvas").first.wait_for(state="visible", timeout=SCREENSHOT_TIMEOUT_MS)
         replay_page.close()
-        page.close()
     assert not console.errors, console.errors
 
 

@@ -10,8 +10,7 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import Page, expect
 
-from tests.browser.conftest import LiveServer
-from tests.service_fixtures import TINY_CONFIG, wait_until
+from tests.service_fixtures import TINY_CONFIG, LiveServer, wait_until
 
 pytestmark = pytest.mark.browser
 

@@ -1,6 +1,7 @@
 // Calls functions of one of the dashboard's pure ES modules for the pytest tests next to this file.
 // argv[2]: the module, relative to frontend_static/ ("stats.js", "chartSpecs.js").
-// stdin: JSON [[functionName, [arg, ...]], ...]; stdout: JSON [result, ...]. In both, the strings "NaN",
+// stdin: JSON [[functionName, [arg, ...]], ...] (null for the arguments: the export's value, not a call);
+// stdout: JSON [result, ...]. In both, the strings "NaN",
 // "Infinity" and "-Infinity" stand for those numbers (JSON has none); in the arguments {"$map": [[key, value],
 // ...]} stands for a Map; in the results a function is the string "<function>" (a uPlot hook, say).
 import { readFileSync } from "node:fs";
@@ -13,6 +14,10 @@ const calls = JSON.parse(readFileSync(0, "utf8"), (_key, value) => {
   return value;
 });
 const results = calls.map(([name, args]) => {
+  if (args === null) {
+    if (!Object.hasOwn(module, name)) throw new Error(`${process.argv[2]} exports no ${name}`);
+    return module[name];
+  }
   if (typeof module[name] !== "function") throw new Error(`${process.argv[2]} has no function ${name}`);
   return module[name](...args);
 });

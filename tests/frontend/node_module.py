@@ -25,8 +25,9 @@ def _decode(value: Any) -> Any:
     return value
 
 
-def call_module(module: str, *calls: tuple[str, list[Any]]) -> list[Any]:
-    """Results of ``<module>.<name>(*args)`` for each call (NaN and infinities decoded; a function: "<function>")."""
+def call_module(module: str, *calls: tuple[str, list[Any] | None]) -> list[Any]:
+    """Results of ``<module>.<name>(*args)`` for each call, or the export ``<module>.<name>`` itself where args
+    is None (NaN and infinities decoded; a function: "<function>")."""
     if not Path(NODE).exists():
         pytest.fail("node is needed to test the dashboard's JavaScript (apt-get install nodejs)")
     done = subprocess.run(

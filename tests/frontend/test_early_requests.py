@@ -1,23 +1,104 @@
-"""index.html asks for a run page's first data before the dashboard's script runs (api.js takes the answers):
-its metric keys are the run page's base charts' keys, as chartSpecs.js defines them."""
+"""index.html asks for a run page's or a compare page's first data before the dashboard's script runs, and
+api.js takes those answers for exactly the same URLs: the run page's metric keys are its base charts' keys,
+and the compare page's default metric and final points are the page's own, as chartSpecs.js defines them."""
 
 from __future__ import annotations
 
 import json
-import re
+import subprocess
+from pathlib import Path
+from typing import Any
+from urllib.parse import quote
 
-from app.main import find_frontend_dir
-from tests.frontend.node_module import call_module
+import pytest
+
+from tests.frontend.node_module import NODE, call_module
+
+RUNNER = Path(__file__).with_name("early_requests.mjs")
+WIDTH = 1366
+MAX_POINTS = 2 * WIDTH
+"""charts.js displayPoints() at this width and a device pixel ratio of 1."""
 
 
-def early_keys() -> list[str]:
-    index = (find_frontend_dir() / "index.html").read_text()
-    listed = re.search(r"const keys = \[(.*?)\];", index, re.S)
-    assert listed is not None, "index.html lists no keys to ask for early"
-    return json.loads(f"[{listed.group(1).rstrip().rstrip(',')}]")
+def early_requests(*cases: dict[str, Any]) -> list[dict[str, Any]]:
+    """What index.html's inline script fetches for each ``{"hash": ...}`` (innerWidth WIDTH, no token)."""
+    if not Path(NODE).exists():
+        pytest.fail("node is needed to test the dashboard's JavaScript (apt-get install nodejs)")
+    done = subprocess.run(
+        [NODE, str(RUNNER)],
+        input=json.dumps([{"innerWidth": WIDTH, "token": None, **case} for case in cases]),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout)
 
 
-def test_the_early_metrics_request_asks_for_the_keys_of_every_runs_charts() -> None:
+def query(**params: object) -> str:
+    """A query string as the browser's URLSearchParams writes it (and api.js's withQuery)."""
+    return "&".join(f"{key}={quote(str(value), safe='')}" for key, value in params.items())
+
+
+def urls(result: dict[str, Any]) -> list[str]:
+    return [request["url"] for request in result["fetched"]]
+
+
+def test_the_run_page_asks_early_for_the_run_its_methods_and_every_runs_charts() -> None:
     (specs,) = call_module("chartSpecs.js", ("runChartSpecs", [[]]))
-    keys = call_module("chartSpecs.js", *[("specKeys", [spec]) for spec in specs])
-    assert early_keys() == [key for spec_keys in keys for key in spec_keys]
+    keys = [
+        key
+        for spec_keys in call_module("chartSpecs.js", *[("specKeys", [s]) for s in specs])
+        for key in spec_keys
+    ]
+    (run,) = early_requests({"hash": "#/runs/12"})
+    assert urls(run) == [
+        "/api/runs/12",
+        "/api/methods",
+        f"/api/runs/12/metrics?{query(keys=','.join(keys), max_points=MAX_POINTS)}",
+    ]
+    assert run["answers"] == urls(run)
+
+
+def test_the_compare_page_asks_early_for_each_named_runs_metric_the_runs_and_methods() -> None:
+    metrics, final_points = call_module(
+        "chartSpecs.js", ("COMPARE_METRICS", None), ("FINAL_POINTS", None)
+    )
+    default, chosen = early_requests(
+        {"hash": "#/compare?runs=3,1"}, {"hash": "#/compare?runs=3,%201,3,x,0&metric=train/entropy"}
+    )
+    assert urls(default) == [
+        f"/api/runs/3/metrics?{query(keys=metrics[0][0], max_points=MAX_POINTS, final_points=final_points)}",
+        f"/api/runs/1/metrics?{query(keys=metrics[0][0], max_points=MAX_POINTS, final_points=final_points)}",
+        "/api/runs/3",
+        "/api/runs/1",
+        "/api/methods",
+    ]
+    # The page's own parse: spaces trimmed, what is no positive integer dropped, a repeated run asked for once.
+    entropy = query(keys="train/entropy", max_points=MAX_POINTS, final_points=final_points)
+    assert urls(chosen) == [
+        f"/api/runs/3/metrics?{entropy}",
+        f"/api/runs/1/metrics?{entropy}",
+        "/api/runs/3",
+        "/api/runs/1",
+        "/api/methods",
+    ]
+
+
+def test_other_addresses_ask_for_nothing_early_and_a_saved_token_is_sent() -> None:
+    sweep, picker, runs, new, bad_sweep = early_requests(
+        {"hash": "#/compare?sweep=4&runs=1"},
+        {"hash": "#/compare?metric=train/entropy"},
+        {"hash": "#/runs"},
+        {"hash": "#/new"},
+        {"hash": "#/compare?sweep=abc&runs=2"},
+    )
+    for nothing in (sweep, picker, runs, new):
+        assert nothing == {"fetched": [], "answers": None}
+    assert urls(bad_sweep)[-2:] == [
+        "/api/runs/2",
+        "/api/methods",
+    ]  # as the page: no sweep, so runs=2
+    (with_token,) = early_requests({"hash": "#/runs/5", "token": "s3cret"})
+    assert {r["authorization"] for r in with_token["fetched"]} == {"Bearer s3cret"}
