@@ -25,21 +25,26 @@ def _decode(value: Any) -> Any:
     return value
 
 
-def call_module(module: str, *calls: tuple[str, list[Any] | None]) -> list[Any]:
-    """Results of ``<module>.<name>(*args)`` for each call, or the export ``<module>.<name>`` itself where args
-    is None (NaN and infinities decoded; a function: "<function>")."""
+def run_node(script: Path, *args: str, payload: Any) -> Any:
+    """``node script *args`` with ``payload`` as JSON on stdin; its stdout read as JSON (fails on an error)."""
     if not Path(NODE).exists():
         pytest.fail("node is needed to test the dashboard's JavaScript (apt-get install nodejs)")
     done = subprocess.run(
-        [NODE, str(CALLER), module],
-        input=json.dumps([[name, args] for name, args in calls]),
+        [NODE, str(script), *args],
+        input=json.dumps(payload),
         capture_output=True,
         text=True,
         timeout=60,
         check=False,
     )
     assert done.returncode == 0, done.stderr
-    return _decode(json.loads(done.stdout))
+    return json.loads(done.stdout)
+
+
+def call_module(module: str, *calls: tuple[str, list[Any] | None]) -> list[Any]:
+    """Results of ``<module>.<name>(*args)`` for each call, or the export ``<module>.<name>`` itself where args
+    is None (NaN and infinities decoded; a function: "<function>")."""
+    return _decode(run_node(CALLER, module, payload=[[name, args] for name, args in calls]))
 
 
 def as_map(mapping: dict[str, Any]) -> dict[str, Any]:

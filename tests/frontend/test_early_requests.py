@@ -4,15 +4,11 @@ and the compare page's default metric and final points are the page's own, as ch
 
 from __future__ import annotations
 
-import json
-import subprocess
 from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
-import pytest
-
-from tests.frontend.node_module import NODE, call_module
+from tests.frontend.node_module import call_module, run_node
 
 RUNNER = Path(__file__).with_name("early_requests.mjs")
 WIDTH = 1366
@@ -22,18 +18,8 @@ MAX_POINTS = 2 * WIDTH
 
 def early_requests(*cases: dict[str, Any]) -> list[dict[str, Any]]:
     """What index.html's inline script fetches for each ``{"hash": ...}`` (innerWidth WIDTH, no token)."""
-    if not Path(NODE).exists():
-        pytest.fail("node is needed to test the dashboard's JavaScript (apt-get install nodejs)")
-    done = subprocess.run(
-        [NODE, str(RUNNER)],
-        input=json.dumps([{"innerWidth": WIDTH, "token": None, **case} for case in cases]),
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout)
+    cases = [{"innerWidth": WIDTH, "token": None, **case} for case in cases]
+    return run_node(RUNNER, payload=cases)
 
 
 def query(**params: object) -> str:
