@@ -38,9 +38,14 @@ VIEWPORT = {"width": 720, "height": 450}
 WATCH_VIEWPORT = {"width": 1200, "height": 700}
 """The smallest page that holds the Watch page's two viewers side by side."""
 MIN_COLOURS = 64
-"""Distinct colours a drawn scene shows at least (a blank canvas has one)."""
-MIN_STD = 6.0
-"""Standard deviation of the grey levels a drawn scene shows at least."""
+"""Distinct colours a drawn scene shows at least (a blank canvas has one; the floor grid alone some 150-300)."""
+MIN_STD = 3.0
+"""Standard deviation of the grey levels a drawn scene shows at least (a blank canvas: 0; the floor grid: 7-11)."""
+PANEL_PX = 290
+"""How far viser's GUI panel (and its margin) reaches in from a viewer's right edge."""
+BELOW_NOTICE = 0.45
+"""Where a viewer's part free of overlays begins, as a fraction of its height: viser's "Software WebGL rendering
+detected" notice covers the top left above it, and it alone has hundreds of colours, so it must not count."""
 
 
 TRAIN_TIMEOUT_S = 180
@@ -51,15 +56,22 @@ longer than the pages' default 15 s (CI saw both time out on a machine running P
 
 
 def canvas_image(page: Page) -> Image.Image:
-    """The part of the page's WebGL canvas left of viser's GUI panel (which overlays its right side)."""
+    """The part of the page's WebGL canvas that no HTML overlays (see :func:`scene_part`)."""
     box = page.locator("canvas").first.bounding_box(timeout=SCREENSHOT_TIMEOUT_MS)
-    assert box is not None
     shot = Image.open(io.BytesIO(page.screenshot(timeout=SCREENSHOT_TIMEOUT_MS))).convert("RGB")
-    scale = shot.width / page.viewport_size["width"]
-    left, top = int(box["x"] * scale), int(box["y"] * scale)
-    right = int((box["x"] + box["width"] * 0.6) * scale)
-    bottom = int((box["y"] + box["height"]) * scale)
-    return shot.crop((left, top, right, bottom))
+    return scene_part(shot, box, shot.width / page.viewport_size["width"])
+
+
+def scene_part(shot: Image.Image, box: dict | None, scale: float) -> Image.Image:
+    """The part of a viewer's box on a page screenshot where only the WebGL canvas draws: left of viser's GUI
+    panel and below its software-rendering notice."""
+    assert box is not None
+    left, right = box["x"], box["x"] + box["width"] - PANEL_PX
+    top, bottom = box["y"] + BELOW_NOTICE * box["height"], box["y"] + box["height"]
+    assert right - left >= 100, (
+        f"a viewer {box['width']:.0f} px wide leaves no room left of its panel"
+    )
+    return shot.crop(tuple(int(v * scale) for v in (left, top, right, bottom)))
 
 
 def is_drawn(image: Image.Image) -> bool:
@@ -132,9 +144,7 @@ def test_a_designer_maps_z_opens_the_3d_view_downloads_a_video_clones_and_watche
         viewer.set_viewport_size(VIEWPORT)
         viewer.wait_for_url(re.compile(r"^http://127\.0\.0\.1:\d+/$"), timeout=30_000)
         ARTIFACTS.mkdir(exist_ok=True)
-        wait_for_scene(viewer).save(
-            ARTIFACTS / "viewer-hopper.png"
-        )  # the canvas, left of the GUI panel
+        wait_for_scene(viewer).save(ARTIFACTS / "viewer-hopper.png")  # the part checked
         expect(viewer.get_by_text("Rewards per step")).to_be_visible()
         viewer.close()
         expect(page.get_by_role("link", name="Download recording (.viser)")).to_be_visible()
@@ -183,7 +193,7 @@ def test_a_designer_maps_z_opens_the_3d_view_downloads_a_video_clones_and_watche
             page.screenshot(path=str(shot_path), timeout=SCREENSHOT_TIMEOUT_MS)
             shot = Image.open(shot_path).convert("RGB")
             scale = shot.width / page.viewport_size["width"]
-            blank = [i for i, b in enumerate(boxes) if not is_drawn(_viewer_part(shot, b, scale))]
+            blank = [i for i, b in enumerate(boxes) if not is_drawn(scene_part(shot, b, scale))]
             if not blank:
                 break
             assert time.monotonic() < deadline, f"viewers {blank} still blank"
@@ -202,14 +212,6 @@ def test_a_designer_maps_z_opens_the_3d_view_downloads_a_video_clones_and_watche
         replay_page.locator("canvas").first.wait_for(state="visible", timeout=SCREENSHOT_TIMEOUT_MS)
         replay_page.close()
     assert not console.errors, console.errors
-
-
-def _viewer_part(shot: Image.Image, box: dict | None, scale: float) -> Image.Image:
-    """The left 60% of a viewer's box on a page screenshot (viser's GUI panel overlays the right)."""
-    assert box is not None
-    left, top = int(box["x"] * scale), int(box["y"] * scale)
-    right, bottom = left + int(box["width"] * 0.6 * scale), top + int(box["height"] * scale)
-    return shot.crop((left, top, right, bottom))
 
 
 def test_follow_body_moves_a_connected_browsers_camera_with_the_torso(make_page, console, tmp_path):
