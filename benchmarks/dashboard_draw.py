@@ -17,8 +17,9 @@ gives ten times the points, drawn on every chart of the page).
 
 Run: ``python benchmarks/dashboard_draw.py`` (seeding 100k iterations takes about a minute on 2 cores).
 ``--before REF`` also serves the page of an older commit (its ``frontend_static/``, from ``git archive``) with
-this API and the same database, and measures both in one run. Target (issue 17): the first chart in under
-300 ms.
+this API and the same database, and measures both in one run, their loads alternating (this machine's speed
+swings by a third over minutes: pages measured one after the other can differ by that alone), then prints
+the ratio of their medians. Target (issue 17): the first chart in under 300 ms.
 
 ``--page compare [--runs 10]`` seeds that many such runs instead and opens the compare page of all of them
 on ``rollout/episode_return`` (each run's series reduced for drawing, with its final value and area under the
@@ -33,6 +34,7 @@ load, the median the warm one.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import socket
 import statistics
@@ -213,26 +215,29 @@ MEASURE_COMPARE_JS = """() => {
 }"""
 
 
-def measure(url: str, repeats: int, runs: int | None = None) -> list[dict[str, Any]]:
-    """Page loads of the run page of run 1, or (``runs``) of the compare page of runs 1..runs."""
+def measure(urls: list[str], repeats: int, runs: int | None = None) -> list[list[dict[str, Any]]]:
+    """Page loads of the run page of run 1, or (``runs``) of the compare page of runs 1..runs, on each server
+    in ``urls``: one load of each in turn, ``repeats`` times, so that a slow stretch of the machine falls on
+    every page alike. Returns each server's loads."""
     if runs is None:
         path, mark, script = "/#/runs/1", "run-page:first-chart-draw", MEASURE_JS
     else:
         ids = ",".join(str(i) for i in range(1, runs + 1))
         path = f"/#/compare?runs={ids}&metric=rollout/episode_return"
         mark, script = "compare-page:first-chart-draw", MEASURE_COMPARE_JS
-    results = []
+    results: list[list[dict[str, Any]]] = [[] for _ in urls]
     with sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         for _ in range(repeats):
-            context = browser.new_context(viewport={"width": 1366, "height": 768})
-            page = context.new_page()
-            page.goto(url + path)
-            page.wait_for_function(
-                f"() => performance.getEntriesByName('{mark}').length > 0", timeout=120_000
-            )
-            results.append(page.evaluate(script))
-            context.close()
+            for url, loads in zip(urls, results, strict=True):
+                context = browser.new_context(viewport={"width": 1366, "height": 768})
+                page = context.new_page()
+                page.goto(url + path)
+                page.wait_for_function(
+                    f"() => performance.getEntriesByName('{mark}').length > 0", timeout=120_000
+                )
+                loads.append(page.evaluate(script))
+                context.close()
         browser.close()
     return results
 
@@ -283,12 +288,18 @@ def main() -> None:
             subprocess.run(["tar", "-x", "-C", str(old)], input=archive, check=True)
             pages[f"page at {args.before}"] = old / "frontend_static"
         pages["page now"] = None
-        for label, frontend in pages.items():
-            with Server(settings, frontend) as server:
-                if args.page == "compare":
-                    report_compare(label, measure(server.url, args.repeats, runs=args.runs))
-                else:
-                    report(label, measure(server.url, args.repeats))
+        with contextlib.ExitStack() as stack:
+            urls = [stack.enter_context(Server(settings, f)).url for f in pages.values()]
+            runs = args.runs if args.page == "compare" else None
+            loads = measure(urls, args.repeats, runs=runs)
+        for label, results in zip(pages, loads, strict=True):
+            (report_compare if runs else report)(label, results)
+        if len(loads) == 2:
+            # The first load of each is cold (its series read from the store); the ratio is of the rest.
+            before, now = (statistics.median(r["firstDrawMs"] for r in rs[1:]) for rs in loads)
+            print(
+                f"first chart draw, now / before (median of loads 2-{args.repeats}): {now / before:.2f}"
+            )
 
 
 def report(label: str, results: list[dict[str, Any]]) -> None:
