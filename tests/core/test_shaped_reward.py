@@ -133,9 +133,12 @@ def test_the_vector_wrapper_matches_a_batch_computation_and_skips_autoreset_step
 
 
 def test_stable_baselines3_trains_on_the_learned_reward_and_gets_the_logged_reward(
-    implicit_checkpoint: Path,
+    implicit_checkpoint: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import stable_baselines3 as sb3  # a test dependency (the [test] extra)
+
+    # SB3 makes a log folder even when it logs nothing: here, not a new /tmp/SB3-<time> for every run.
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path / "sb3"))
     from stable_baselines3.common.env_checker import check_env
 
     class Log(gym.Wrapper):
