@@ -1,3 +1,5 @@
+import os
+import sqlite3
 import subprocess
 import sys
 
@@ -63,6 +65,10 @@ def test_bad_helper_flag_is_a_usage_error(capsys):
 
 
 def test_console_script_trains_and_prints_a_summary(tmp_path):
+    # Recorded into a database of the test's own: by default the CLI records into ./experiments.db, which in a
+    # checkout is the designer's real one (the suite had been leaving this run in it).
+    database = tmp_path / "experiments.db"
+    env = {**os.environ, "REWARDLAB_DATABASE_URL": f"sqlite:///{database}"}
     result = subprocess.run(
         [
             sys.executable,
@@ -84,10 +90,15 @@ def test_console_script_trains_and_prints_a_summary(tmp_path):
         text=True,
         timeout=120,
         check=True,
+        env=env,
+        cwd=tmp_path,
     )
     assert "finished ppo on CartPole-v1: 256 env steps" in result.stdout
     assert "steps/s" in result.stderr  # the live progress bar
     assert list((tmp_path / "checkpoints").glob("*.pt"))
+    with sqlite3.connect(database) as connection:
+        rows = connection.execute("SELECT source, status, env_steps FROM runs").fetchall()
+    assert rows == [("cli", "finished", 256)]
 
 
 def test_another_methods_hyperparameter_is_a_usage_error(capsys):
