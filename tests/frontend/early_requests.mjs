@@ -20,12 +20,7 @@ const results = cases.map(({ hash, innerWidth, token }) => {
   const context = {
     window,
     location: { hash },
-    URLSearchParams,
-    Map,
-    Set,
-    Number,
-    Math,
-    String,
+    URLSearchParams, // node's, not a JavaScript built-in: the context's own Map, Set, Number and Math serve
     fetch: (url, { headers }) => {
       fetched.push({ url, authorization: headers.Authorization ?? null });
       return Promise.resolve(null);
