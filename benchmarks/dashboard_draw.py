@@ -9,6 +9,8 @@ headless chromium at 1366 x 768 and reads the performance marks the page sets it
   start (so it includes loading the page's modules, fetching the run and all its metrics as JSON, smoothing
   every series and building every chart);
 * ``run-page:mount-to-first-draw``: from the run page's mount (modules loaded) to that draw;
+* when the frame that shows that draw is laid out, ready to paint (what the page builds before that frame,
+  such as other charts, counts here and not in the draw);
 * the ``/api/runs/1/metrics`` request itself (server time plus transfer), from the resource timing.
 
 Default: 100,000 iterations that each carry ``rollout/episode_return`` (one 100k-point curve, the case uPlot was
@@ -183,6 +185,24 @@ class Server:
         self.socket.close()
 
 
+PAINT_PROBE_JS = """(() => {
+  // The frame that shows the first chart, timed once its style and layout are done (painting it takes ~2 ms
+  // more): a callback of the next animation frame after the page's first-draw mark runs after the page's own
+  // (what they draw counts), then forces that frame's layout and reads the clock. Set by the benchmark, so
+  // any commit's page is timed alike.
+  const mark = performance.mark.bind(performance);
+  performance.mark = (name, ...rest) => {
+    if (name.endsWith(":first-chart-draw") && window.rewardlabFirstChartPainted === undefined) {
+      window.rewardlabFirstChartPainted = null;
+      requestAnimationFrame(() => {
+        document.body.getBoundingClientRect();
+        window.rewardlabFirstChartPainted = performance.now();
+      });
+    }
+    return mark(name, ...rest);
+  };
+})();"""
+
 MEASURE_JS = """() => {
   const first = performance.getEntriesByName("run-page:first-chart-draw")[0];
   const mount = performance.getEntriesByName("run-page:mount-to-first-draw")[0];
@@ -191,6 +211,7 @@ MEASURE_JS = """() => {
   const chart = document.querySelector('[data-chart="return"] .chart');
   return {
     firstDrawMs: first.startTime,
+    firstPaintedMs: window.rewardlabFirstChartPainted,
     mountToFirstDrawMs: mount.duration,
     dataLoadedMs: loaded.startTime,
     metricsRequestMs: metrics ? metrics.duration : null,
@@ -206,6 +227,7 @@ MEASURE_COMPARE_JS = """() => {
   const metrics = performance.getEntriesByType("resource").filter((r) => /\\/api\\/runs\\/\\d+\\/metrics/.test(r.name));
   return {
     firstDrawMs: first.startTime,
+    firstPaintedMs: window.rewardlabFirstChartPainted,
     mountToFirstDrawMs: mount.duration,
     metricsRequests: metrics.length,
     slowestMetricsRequestMs: Math.max(...metrics.map((r) => r.duration)),
@@ -220,21 +242,22 @@ def measure(urls: list[str], repeats: int, runs: int | None = None) -> list[list
     in ``urls``: one load of each in turn, ``repeats`` times, so that a slow stretch of the machine falls on
     every page alike. Returns each server's loads."""
     if runs is None:
-        path, mark, script = "/#/runs/1", "run-page:first-chart-draw", MEASURE_JS
+        path, script = "/#/runs/1", MEASURE_JS
     else:
         ids = ",".join(str(i) for i in range(1, runs + 1))
         path = f"/#/compare?runs={ids}&metric=rollout/episode_return"
-        mark, script = "compare-page:first-chart-draw", MEASURE_COMPARE_JS
+        script = MEASURE_COMPARE_JS
     results: list[list[dict[str, Any]]] = [[] for _ in urls]
     with sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         for _ in range(repeats):
             for url, loads in zip(urls, results, strict=True):
                 context = browser.new_context(viewport={"width": 1366, "height": 768})
+                context.add_init_script(PAINT_PROBE_JS)
                 page = context.new_page()
                 page.goto(url + path)
                 page.wait_for_function(
-                    f"() => performance.getEntriesByName('{mark}').length > 0", timeout=120_000
+                    "() => Boolean(window.rewardlabFirstChartPainted)", timeout=120_000
                 )
                 loads.append(page.evaluate(script))
                 context.close()
@@ -296,10 +319,12 @@ def main() -> None:
             (report_compare if runs else report)(label, results)
         if len(loads) == 2:
             # The first load of each is cold (its series read from the store); the ratio is of the rest.
-            before, now = (statistics.median(r["firstDrawMs"] for r in rs[1:]) for rs in loads)
-            print(
-                f"first chart draw, now / before (median of loads 2-{args.repeats}): {now / before:.2f}"
-            )
+            for name, text in (("firstDrawMs", "draw"), ("firstPaintedMs", "painted")):
+                before, now = (statistics.median(r[name] for r in rs[1:]) for rs in loads)
+                print(
+                    f"first chart {text}, now / before (median of loads 2-{args.repeats}): "
+                    f"{now / before:.2f}"
+                )
 
 
 def report(label: str, results: list[dict[str, Any]]) -> None:
@@ -309,6 +334,7 @@ def report(label: str, results: list[dict[str, Any]]) -> None:
     )
     for name, text in (
         ("firstDrawMs", "navigation start -> first chart draw"),
+        ("firstPaintedMs", "navigation start -> that frame painted"),
         ("dataLoadedMs", "navigation start -> run and metrics loaded"),
         ("metricsRequestMs", "first GET /api/runs/1/metrics (request to last byte)"),
         ("mountToFirstDrawMs", "run page mount -> first chart draw"),
@@ -331,6 +357,7 @@ def report_compare(label: str, results: list[dict[str, Any]]) -> None:
     )
     for name, text in (
         ("firstDrawMs", "navigation start -> first chart draw"),
+        ("firstPaintedMs", "navigation start -> that frame painted"),
         ("mountToFirstDrawMs", "compare page mount -> first chart draw"),
         ("slowestMetricsRequestMs", "slowest GET /api/runs/{id}/metrics"),
     ):

@@ -107,6 +107,19 @@ export function holdUntilReady(handler) {
   };
 }
 
+/**
+ * Resolves once the browser has painted what the current task drew: a task queued from the next animation
+ * frame runs after that frame's paint. Work that can wait (the parts of a page below the fold) waits for it,
+ * so the first paint carries only what was drawn for it. A hidden tab runs no animation frames, so the
+ * promise also resolves after `fallbackMs` (throttled there to a second or more, which is fine unseen).
+ */
+export function nextPaint(fallbackMs = 200) {
+  return new Promise((resolve) => {
+    requestAnimationFrame(() => setTimeout(resolve, 0));
+    setTimeout(resolve, fallbackMs);
+  });
+}
+
 /** A labelled form field: `<div class="field"><label for>Label</label>control<p hint/></div>`. */
 export function field(label, control, { hint, className = "" } = {}) {
   if (!control.id) control.id = uid("field");

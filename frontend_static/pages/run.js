@@ -20,7 +20,7 @@ import {
 import { getDefaultsByMethod } from "../catalog.js";
 import { LineChart, displayPoints, scheduleRedraw, smoothingSlider } from "../charts.js";
 import { EPISODE_RETURN, PRIMARY_RETURN, runChartData, runChartSpecs, specKeys } from "../chartSpecs.js";
-import { field, h, holdUntilReady, latestOnly, setChildren } from "../dom.js";
+import { field, h, holdUntilReady, latestOnly, nextPaint, setChildren } from "../dom.js";
 import { events } from "../events.js";
 import { formatDateTime, formatDuration, formatSteps, formatValue, formatWeight } from "../format.js";
 import { progressBar, statusBadge, verdictBadge } from "./runs.js";
@@ -95,6 +95,9 @@ class RunPage {
     this.ingestMetrics(metrics);
     this.render();
     this.redraw({ only: "return" }); // the first paint: nothing else is built before it
+    await nextPaint();
+    if (this.destroyed) return;
+    this.showBelowCharts();
     const keys = this.specs.flatMap(specKeys);
     const helperKeys = keys.filter((key) => !baseKeys.includes(key));
     const answers = [metrics];
@@ -342,6 +345,12 @@ class RunPage {
         h("span", { class: "muted small" }, "de-biased EMA (TensorBoard's); raw curves faint underneath · drag to zoom, double-click to reset"),
       ),
       this.chartGrid,
+      this.deleteDialog,
+    );
+    // Below the charts: attached after the first paint (showBelowCharts), so that paint lays out only the
+    // header and the charts, and reading the run's dates in the user's locale (which loads ICU's data, tens
+    // of ms in a new tab) waits for it too.
+    this.belowCharts = [
       this.zMap.element,
       h(
         "div",
@@ -363,10 +372,17 @@ class RunPage {
           this.detailsHost,
         ),
       ),
-      this.deleteDialog,
-    );
+    ];
     this.renderConfig();
     this.renderStatus();
+  }
+
+  /** The helpers, the configuration, the labels, the details and the z map, under the charts. */
+  showBelowCharts() {
+    if (this.belowChartsShown) return;
+    this.belowChartsShown = true;
+    this.chartGrid.after(...this.belowCharts);
+    this.renderDetails();
   }
 
   /** What trained the run (its worker records it at the start): device, versions, git commit. */
@@ -459,6 +475,12 @@ class RunPage {
       run.status === "running" ? stat("Left", formatDuration(run.eta_seconds)) : null,
       stat("Iteration", String(run.iteration)),
     );
+    this.renderDetails();
+  }
+
+  renderDetails() {
+    if (!this.belowChartsShown) return;
+    const run = this.run;
     const detail = (label, value) => [h("dt", {}, label), h("dd", {}, value)];
     setChildren(
       this.detailsHost,

@@ -261,3 +261,64 @@ def test_a_run_page_asks_for_its_first_data_once_and_catches_up_once_the_stream_
         assert len(first_paint) == 1, first_paint
         assert requested.count(f"{server.url}/api/methods") == 1
         assert console.errors == [], console.errors
+
+
+LOCALE_WATCH_JS = """(() => {
+  // When the page first formats anything in the user's locale (an Intl object, a toLocale*String), and what
+  // the page held when its return chart first drew.
+  window.firstLocaleUse = null;
+  const seen = (what) => { if (window.firstLocaleUse === null) window.firstLocaleUse = { what, at: performance.now() }; };
+  for (const name of ["NumberFormat", "DateTimeFormat", "PluralRules", "RelativeTimeFormat", "Collator"]) {
+    const original = Intl[name];
+    Intl[name] = new Proxy(original, {
+      construct(target, args) { seen(`Intl.${name}`); return Reflect.construct(target, args); },
+      apply(target, self, args) { seen(`Intl.${name}`); return Reflect.apply(target, self, args); },
+    });
+  }
+  for (const [owner, names] of [[Date.prototype, ["toLocaleString", "toLocaleDateString", "toLocaleTimeString"]], [Number.prototype, ["toLocaleString"]]]) {
+    for (const name of names) {
+      const original = owner[name];
+      owner[name] = function (...args) { seen(name); return original.apply(this, args); };
+    }
+  }
+  const mark = performance.mark.bind(performance);
+  performance.mark = (name, ...rest) => {
+    if (name === "run-page:first-chart-draw") {
+      window.atFirstDraw = { at: performance.now(), infoGrid: document.querySelector(".run-info-grid") !== null };
+    }
+    return mark(name, ...rest);
+  };
+})();"""
+
+
+def test_a_run_pages_first_paint_holds_only_the_header_and_charts(
+    make_settings: Callable[..., Settings],
+    make_live_server: Any,
+    idle_runner: Any,
+    make_page: Callable[[], Page],
+    console: Any,
+) -> None:
+    """Issue 17's first paint: the return chart draws before the parts below the charts are attached, and
+    before anything is formatted in the user's locale (the first Intl object of a tab starts ICU, tens of ms);
+    both follow once it is painted."""
+    settings = make_settings()
+    with make_live_server(settings, idle_runner) as server:
+        run = post_run(server.url)
+        record_returns(settings.database_url, run["id"], [jagged_return(i) for i in range(1, 50)])
+
+        page = make_page()
+        page.context.add_init_script(LOCALE_WATCH_JS)
+        page.goto(f"{server.url}/#/runs/{run['id']}")
+        details = page.locator(".details-list")
+        details.get_by_text("Created").wait_for()
+        first_draw = page.evaluate("() => window.atFirstDraw")
+        first_locale_use = page.evaluate("() => window.firstLocaleUse")
+        assert first_draw is not None and first_draw["infoGrid"] is False, first_draw
+        # The run's dates are in the details below the charts, in the user's locale.
+        assert first_locale_use is not None and first_locale_use["at"] > first_draw["at"], (
+            first_locale_use,
+            first_draw,
+        )
+        assert page.locator("#run-tags").is_visible()
+        assert page.locator('[data-chart="return"] .chart').get_attribute("data-points") == "49"
+        assert console.errors == [], console.errors
