@@ -45,6 +45,10 @@ def test_the_run_page_asks_early_for_the_run_its_methods_and_every_runs_charts()
         f"/api/runs/12/metrics?{query(keys=','.join(keys), max_points=MAX_POINTS)}",
     ]
     assert run["answers"] == urls(run)
+    # Each kept answer is already read whole, in the shape api.js reads (status, ok, text()).
+    assert run["read"] == [
+        {"url": url, "status": 200, "ok": True, "text": f"body of {url}"} for url in urls(run)
+    ]
 
 
 def test_the_compare_page_asks_early_for_each_named_runs_metric_the_runs_and_methods() -> None:
@@ -81,7 +85,7 @@ def test_other_addresses_ask_for_nothing_early_and_a_saved_token_is_sent() -> No
         {"hash": "#/compare?sweep=abc&runs=2"},
     )
     for nothing in (sweep, picker, runs, new):
-        assert nothing == {"fetched": [], "answers": None}
+        assert nothing == {"fetched": [], "answers": None, "read": None}
     assert urls(bad_sweep)[-2:] == [
         "/api/runs/2",
         "/api/methods",
