@@ -131,12 +131,16 @@ def _run_star(arguments: tuple[RunKey, int, Path, dict[str, Any]]) -> str:
     return run_one(*arguments)
 
 
-def planned_runs(envs: list[str], seeds: int, methods: list[str]) -> list[RunKey]:
+def planned_runs(
+    envs: list[str], seeds: int, methods: list[str], helpers: list[str] | None = None
+) -> list[RunKey]:
+    """Every run of the benchmark; ``helpers``: the implicit method's runs of those helpers only."""
+    chosen = [helper.name for helper in HELPERS if helpers is None or helper.name in helpers]
     keys = []
     for env_id in envs:
         for seed in range(1, seeds + 1):
             if "implicit" in methods:
-                keys += [RunKey(env_id, helper.name, "implicit", seed) for helper in HELPERS]
+                keys += [RunKey(env_id, name, "implicit", seed) for name in chosen]
             keys += [
                 RunKey(env_id, RETURN_HELPER, method, seed)
                 for method in methods
@@ -161,6 +165,11 @@ def main() -> None:
         metavar="NAME=VALUE",
         help="an implicit hyperparameter (JSON value), e.g. --set outer_learning_rate=0.01",
     )
+    parser.add_argument(
+        "--helpers",
+        default=None,
+        help=f"comma-separated: the implicit method's runs of these helpers only (of {', '.join(HELPERS_BY_NAME)})",
+    )
     parser.add_argument("--out", default="docs/helper_truth/after")
     parser.add_argument("--report-only", action="store_true", help="only rewrite summary.md")
     parser.add_argument(
@@ -174,7 +183,13 @@ def main() -> None:
     hyperparameters = {
         name: json.loads(value) for name, value in (item.split("=", 1) for item in args.set)
     }
-    keys = planned_runs(args.envs.split(","), args.seeds, args.methods.split(","))
+    helpers = args.helpers.split(",") if args.helpers else None
+    unknown = sorted(set(helpers or ()) - set(HELPERS_BY_NAME))
+    if unknown:
+        parser.error(
+            f"--helpers: no helper named {', '.join(unknown)} (the helpers: {', '.join(HELPERS_BY_NAME)})"
+        )
+    keys = planned_runs(args.envs.split(","), args.seeds, args.methods.split(","), helpers)
     if not args.report_only:
         todo = [key for key in keys if not (out / "runs" / key.filename).exists()]
         print(f"{len(keys) - len(todo)} of {len(keys)} runs done; training {len(todo)}", flush=True)

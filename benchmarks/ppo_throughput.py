@@ -11,6 +11,7 @@ minutes of the same machine. SB3 is the `benchmark` extra: ``pip install -e ".[b
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -118,6 +119,9 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--before", help="a commit whose PPO to measure too, in the same rounds")
     args = parser.parse_args()
+    # SB3 makes a log folder (/tmp/SB3-<time>) even when it logs nothing: one temporary folder holds them.
+    sb3_logs = tempfile.TemporaryDirectory(prefix="sb3-logs-")
+    os.environ["SB3_LOGDIR"] = sb3_logs.name
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as folder:
         worktree = Path(folder) / "before"

@@ -12,6 +12,7 @@ measures ``core.train`` of an older commit (checked out into a temporary git wor
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -66,6 +67,9 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=7)
     parser.add_argument("--before", help="a commit whose core.train to measure too")
     args = parser.parse_args()
+    # SB3 makes a log folder (/tmp/SB3-<time>) even when it logs nothing: one temporary folder holds them.
+    sb3_logs = tempfile.TemporaryDirectory(prefix="sb3-logs-")
+    os.environ["SB3_LOGDIR"] = sb3_logs.name
     with tempfile.TemporaryDirectory() as folder:
         cases = {name: (code, REPO) for name, code in TRAINERS.items()}
         if args.before:
