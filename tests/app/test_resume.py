@@ -136,8 +136,10 @@ def test_a_run_interrupted_by_a_killed_service_resumes_and_finishes_exactly_once
         assert run["status"] == "interrupted", run
         recorded_steps, _ = series(client, run_id, "train/entropy")
         note(f"restarted: run {run['status']}, {len(recorded_steps)} iterations recorded")
+        # Whole checkpoints only: the kill may land while one is written (its step_*.pt.tmp stays behind, and
+        # the service, which lists step_*.pt, never reads it).
         checkpoints = sorted(
-            p.name for p in (tmp_path / "runs" / str(run_id) / "checkpoints").iterdir()
+            p.name for p in (tmp_path / "runs" / str(run_id) / "checkpoints").glob("step_*.pt")
         )
         checkpoint_step = int(checkpoints[-1].removeprefix("step_").removesuffix(".pt"))
         # Usually iterations came after it (they must go); the kill may also land just after a checkpoint.
