@@ -27,7 +27,8 @@ def save_checkpoint(
     env_steps: int,
     training_state: dict[str, Any] | None = None,
 ) -> Path:
-    """Write a checkpoint atomically (temporary file, then rename) and return its path.
+    """Write a checkpoint atomically (temporary file, then rename) and return its path; temporary files that
+    earlier writes cut short left in the same folder are removed.
 
     ``training_state`` is what resuming needs beyond acting (:func:`load_training_state` reads it back).
     Every value is a tensor or a plain Python value, so the file loads with ``weights_only=True``.
@@ -56,6 +57,11 @@ def save_checkpoint(
     if training_state is not None:
         payload["training_state"] = _tensors(training_state)
     tmp = path.with_suffix(path.suffix + ".tmp")
+    # A write cut short (a killed worker, a full disk) leaves its temporary file; the folder has one writer, the
+    # run, so any other temporary file in it is such a leftover.
+    for stale in path.parent.glob(f"*{path.suffix}.tmp"):
+        if stale != tmp:
+            stale.unlink(missing_ok=True)
     torch.save(payload, tmp)
     tmp.replace(path)
     return path

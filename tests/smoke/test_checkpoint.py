@@ -58,3 +58,34 @@ def test_loading_a_foreign_file_fails_clearly(tmp_path):
     torch.save({"hello": 1}, path)
     with pytest.raises(ValueError, match="not a RewardLab checkpoint"):
         load_policy(path)
+
+
+def test_a_checkpoint_write_removes_what_a_write_cut_short_left(make_tiny_config, tmp_path):
+    """A worker killed inside torch.save leaves step_*.pt.tmp; the run's next checkpoint removes it and keeps
+    the whole checkpoints (and files that are not checkpoint temporaries)."""
+    config = make_tiny_config(env_id="Hopper-v5")
+    agent = ActorCritic(obs_dim=11, action_dim=3, discrete=False)
+    normalizer = ObservationNormalizer(11, enabled=True, clip=10.0)
+    folder = tmp_path / "checkpoints"
+    folder.mkdir()
+    (folder / "step_000002048.pt.tmp").write_bytes(b"half a checkpoint")
+    (folder / "notes.tmp").write_text("not ours")
+
+    def save(steps: int) -> None:
+        save_checkpoint(
+            folder / f"step_{steps:09d}.pt",
+            config=config,
+            agent=agent,
+            normalizer=normalizer,
+            transform_state={},
+            env_steps=steps,
+        )
+
+    save(1024)
+    save(4096)
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "notes.tmp",
+        "step_000001024.pt",
+        "step_000004096.pt",
+    ]
+    assert load_policy(folder / "step_000001024.pt").agent.obs_dim == 11
