@@ -38,7 +38,13 @@ from core.reproduce.statistics import (
     improvement_interval,
     interquartile_mean,
 )
-from core.shaping.verdict import HelperVerdict, helper_verdict, seed_agreement
+from core.shaping.verdict import (
+    HelperVerdict,
+    evidence_t,
+    helper_verdict,
+    pooled_evidence_t,
+    seed_agreement,
+)
 
 MOVING_WINDOW_EPISODES = 20
 """Episodes in the moving-window mean of a curve (the window SB3 and CleanRL log)."""
@@ -130,6 +136,7 @@ def final_return(episodes: list[Episode], budget: int) -> float:
 HELPER_WEIGHT_KEY = f"shaping/helper_weight_mean/{HELPER_NAME}"
 HELPER_WEIGHT_STD_KEY = f"shaping/helper_weight_std/{HELPER_NAME}"
 FLIPPED_KEY = f"shaping/helper_weight_flipped_fraction/{HELPER_NAME}"
+EVIDENCE_KEY = f"shaping/helper_weight_gradient/{HELPER_NAME}"
 
 
 def run_verdict(rows: list[tuple[int, str, float]]) -> HelperVerdict | None:
@@ -358,18 +365,30 @@ def _helper_weight_table(
             f"| {variant.label} | {_format(*mean_and_standard_error(over_training), digits=2)} | "
             f"{_format(*mean_and_standard_error(weights), digits=2)} | "
             f"{_format(*mean_and_standard_error(flipped), digits=2)} | {negative} of {len(runs)} | "
-            f"{verdict} |"
+            f"{verdict} | {_evidence_cell(runs)} |"
         )
     if not rows:
         return []
     return [
         "Learned helper weight z (batch mean per iteration; mean ± standard error over seeds), averaged over "
         "the whole run and over the last 10% of the budget; the verdict (keep, fade or flip, on the last "
-        "quarter of the outer steps, docs/method.md §8) and how many seeds agree:",
+        "quarter of the outer steps, docs/method.md §8) and how many seeds agree; and the evidence, the t "
+        "statistic of each seed's mean dJ_p/dz̄ over its outer steps (about N(0, 1) if the evidence is noise; "
+        "Stouffer's pooled t in brackets):",
         "",
         "| method | z, whole run | z, last 10% | samples with z < 0, last 10% | seeds with z < 0, last 10% | "
-        "verdict |",
-        "| --- | ---: | ---: | ---: | ---: | --- |",
+        "verdict | evidence t per seed (pooled) |",
+        "| --- | ---: | ---: | ---: | ---: | --- | --- |",
         *rows,
         "",
     ]
+
+
+def _evidence_cell(runs: list[list[tuple[int, str, float]]]) -> str:
+    """Each seed's :func:`evidence_t` and their pooled t (– for a seed too short to measure, or alone for a method
+    that logs no dJ_p/dz̄)."""
+    statistics = [evidence_t([v for _, k, v in r if k == EVIDENCE_KEY]) for r in runs]
+    if not any(math.isfinite(t) for t in statistics):
+        return "–"
+    seeds = " ".join(f"{t:+.1f}" if math.isfinite(t) else "–" for t in statistics)
+    return f"{seeds} ({pooled_evidence_t(statistics):+.1f})"

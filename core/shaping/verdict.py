@@ -204,3 +204,31 @@ def seed_agreement(verdicts: Sequence[HelperVerdict]) -> SeedAgreement | None:
         agreeing=sum(v.verdict == consensus for v in verdicts),
         seeds=len(verdicts),
     )
+
+
+def evidence_t(gradients: Sequence[float]) -> float:
+    """How far a run's evidence on a helper stands out from noise: the t statistic of its mean dJ_p/dz̄.
+
+    ``gradients`` are the outer steps' dJ_p/dz̄ (``shaping/helper_weight_gradient/<name>``). The statistic is their
+    mean over the standard error of that mean, the error taken from non-overlapping batch means of ⌈n^(1/3)⌉ steps
+    (neighbouring steps may be correlated, as in the verdict's blocks); a tail shorter than a block is left out.
+    Under zero-mean noise it is about N(0, 1): z̄ can end far from 1 with |t| < 2, since the step on z̄
+    (Adam's) is the same size whether the evidence is signal or noise. nan with fewer than two batches or
+    no spread.
+    """
+    values = np.asarray([g for g in gradients if math.isfinite(g)], dtype=np.float64)
+    block = max(1, math.ceil(values.size ** (1 / 3)))
+    batches = values.size // block
+    if batches < 2:
+        return math.nan
+    batch_means = values[: batches * block].reshape(batches, block).mean(axis=1)
+    error = float(batch_means.std(ddof=1)) / math.sqrt(batches)
+    if error == 0.0:
+        return math.nan
+    return float(batch_means.mean()) / error
+
+
+def pooled_evidence_t(statistics: Sequence[float]) -> float:
+    """Seeds' :func:`evidence_t` pooled by Stouffer's rule, Σ t_i / √k over the finite ones (nan for none)."""
+    finite = [t for t in statistics if math.isfinite(t)]
+    return sum(finite) / math.sqrt(len(finite)) if finite else math.nan

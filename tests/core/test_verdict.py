@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from core import helper_verdict, seed_agreement
-from core.shaping.verdict import FLIP_AT_MOST, KEEP_AT_LEAST, block_bootstrap_means, verdict_of
+from core.shaping.verdict import (
+    FLIP_AT_MOST,
+    KEEP_AT_LEAST,
+    block_bootstrap_means,
+    evidence_t,
+    pooled_evidence_t,
+    verdict_of,
+)
 
 
 def _series(
@@ -137,3 +144,32 @@ def test_the_within_batch_noise_of_a_replicate_has_the_variance_of_its_elements_
     )
     assert per_element.var() == pytest.approx(one_normal.var(), rel=0.05)
     assert one_normal.var() == pytest.approx((spread[index] ** 2).sum() / size**2, rel=0.05)
+
+
+def test_evidence_t_by_hand() -> None:
+    # n = 9: blocks of ⌈9^(1/3)⌉ = 3, so batch means 2, 5, 8 (the tail is empty); their sd is 3, the error √3.
+    assert evidence_t([1, 2, 3, 4, 5, 6, 7, 8, 9]) == pytest.approx(5.0 / np.sqrt(3.0), rel=1e-12)
+    # n = 10: the same three blocks, the tenth step left out; a nan is skipped before blocking.
+    assert evidence_t([1, 2, 3, 4, 5, 6, 7, 8, 9, 100]) == pytest.approx(5.0 / np.sqrt(3.0))
+    assert evidence_t([float("nan"), 1, 2, 3, 4, 5, 6, 7, 8, 9]) == pytest.approx(
+        5.0 / np.sqrt(3.0)
+    )
+    assert np.isnan(evidence_t([1.0, 2.0]))  # one block: no error to measure
+    assert np.isnan(evidence_t([0.5] * 27))  # no spread
+
+
+def test_evidence_t_is_standard_normal_under_noise_and_grows_with_signal() -> None:
+    generator = np.random.default_rng(3)
+    noise = [evidence_t(generator.normal(0.0, 3e-3, size=488)) for _ in range(400)]
+    # 488 steps: 61 batches of 8, so t has 60 degrees of freedom (sd 1.017).
+    assert abs(float(np.mean(noise))) < 0.15
+    assert 0.9 < float(np.std(noise)) < 1.15
+    # A mean of a tenth of the noise's sd over 488 steps: t near 0.1 √488 = 2.2.
+    signal = [evidence_t(generator.normal(3e-4, 3e-3, size=488)) for _ in range(400)]
+    assert 1.9 < float(np.mean(signal)) < 2.5
+
+
+def test_pooled_evidence_t_is_stouffers() -> None:
+    assert pooled_evidence_t([1.0, 1.0, 1.0, 1.0]) == pytest.approx(2.0)
+    assert pooled_evidence_t([2.0, float("nan")]) == pytest.approx(2.0)
+    assert np.isnan(pooled_evidence_t([]))

@@ -137,6 +137,17 @@ def test_report_math_on_hand_computed_curves():
     np.testing.assert_allclose(error, [0.0, 0.0, 1.0])  # std([2, 4]) / sqrt(2)
 
 
+def test_the_z_table_gives_each_seeds_evidence_t_and_their_pooled_t():
+    from core.reproduce.report import EVIDENCE_KEY, _evidence_cell
+
+    # dJ/dz̄ = 1..9 over nine outer steps: t = 5 / √3 = 2.89 (tests/core/test_verdict.py); two such seeds pool
+    # to 2 · 2.89 / √2 = 4.08. A seed too short to measure shows –, and a method without dJ/dz̄ shows – alone.
+    run = [(2048 * (i + 1), EVIDENCE_KEY, float(i + 1)) for i in range(9)]
+    short = [(2048, EVIDENCE_KEY, 1.0)]
+    assert _evidence_cell([run, run, short]) == "+2.9 +2.9 – (+4.1)"
+    assert _evidence_cell([[(2048, "shaping/helper_weight_mean/helper", 1.0)]]) == "–"
+
+
 def test_a_reproduction_can_be_restricted_to_some_tasks(tmp_path):
     experiment = EXPERIMENTS["mujoco-delayed"]
     runs = reproduction_runs(experiment, seeds=1, steps=64, env_ids=["Hopper-v5"])
