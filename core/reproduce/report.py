@@ -372,9 +372,9 @@ def _helper_weight_table(
     return [
         "Learned helper weight z (batch mean per iteration; mean ± standard error over seeds), averaged over "
         "the whole run and over the last 10% of the budget; the verdict (keep, fade or flip, on the last "
-        "quarter of the outer steps, docs/method.md §8) and how many seeds agree; and the evidence, the t "
-        "statistic of each seed's mean dJ_p/dz̄ over its outer steps (about N(0, 1) if the evidence is noise; "
-        "Stouffer's pooled t in brackets):",
+        "quarter of the outer steps, docs/method.md §8) and how many seeds agree; and the evidence per seed, "
+        "t = Σ dJ_p/dz̄ over its outer steps / (one step's noise · √steps), about N(0, 1) if the evidence is "
+        "noise (core.shaping.verdict.evidence_t; Stouffer's pooled t in brackets):",
         "",
         "| method | z, whole run | z, last 10% | samples with z < 0, last 10% | seeds with z < 0, last 10% | "
         "verdict | evidence t per seed (pooled) |",
@@ -390,5 +390,10 @@ def _evidence_cell(runs: list[list[tuple[int, str, float]]]) -> str:
     statistics = [evidence_t([v for _, k, v in r if k == EVIDENCE_KEY]) for r in runs]
     if not any(math.isfinite(t) for t in statistics):
         return "–"
-    seeds = " ".join(f"{t:+.1f}" if math.isfinite(t) else "–" for t in statistics)
-    return f"{seeds} ({pooled_evidence_t(statistics):+.1f})"
+    seeds = " ".join(_format_t(t) if math.isfinite(t) else "–" for t in statistics)
+    return f"{seeds} ({_format_t(pooled_evidence_t(statistics))})"
+
+
+def _format_t(t: float) -> str:
+    """``-2.5``; past ±100 (a burst of evidence against steps of exactly no evidence) ``-1.5e+06``."""
+    return f"{t:+.1f}" if abs(t) < 100 else f"{t:+.1e}"

@@ -207,25 +207,23 @@ def seed_agreement(verdicts: Sequence[HelperVerdict]) -> SeedAgreement | None:
 
 
 def evidence_t(gradients: Sequence[float]) -> float:
-    """How far a run's evidence on a helper stands out from noise: the t statistic of its mean dJ_p/dz̄.
+    """How far a run's evidence on a helper stands out from noise: Σ dJ_p/dz̄ over σ √n.
 
-    ``gradients`` are the outer steps' dJ_p/dz̄ (``shaping/helper_weight_gradient/<name>``). The statistic is their
-    mean over the standard error of that mean, the error taken from non-overlapping batch means of ⌈n^(1/3)⌉ steps
-    (neighbouring steps may be correlated, as in the verdict's blocks); a tail shorter than a block is left out.
-    Under zero-mean noise it is about N(0, 1): z̄ can end far from 1 with |t| < 2, since the step on z̄
-    (Adam's) is the same size whether the evidence is signal or noise. nan with fewer than two batches or
-    no spread.
+    ``gradients`` are the outer steps' dJ_p/dz̄ (``shaping/helper_weight_gradient/<name>``); σ is one step's noise,
+    measured robustly from the steps' successive differences (1.4826 · MAD / √2, so a burst of real evidence
+    or a drifting mean does not count as noise). Under independent zero-mean noise the statistic is about
+    N(0, 1), so z̄ can end far from 1 with |t| < 2: the step on z̄ (Adam's) is the same size whether the evidence
+    is signal or noise. A short burst of evidence, as a harmful helper gives on the first outer steps, reads
+    large. nan with fewer than three finite steps or no measurable noise.
     """
     values = np.asarray([g for g in gradients if math.isfinite(g)], dtype=np.float64)
-    block = max(1, math.ceil(values.size ** (1 / 3)))
-    batches = values.size // block
-    if batches < 2:
+    if values.size < 3:
         return math.nan
-    batch_means = values[: batches * block].reshape(batches, block).mean(axis=1)
-    error = float(batch_means.std(ddof=1)) / math.sqrt(batches)
-    if error == 0.0:
+    differences = np.diff(values)
+    noise = 1.4826 * float(np.median(np.abs(differences - np.median(differences)))) / math.sqrt(2)
+    if noise == 0.0:
         return math.nan
-    return float(batch_means.mean()) / error
+    return float(values.sum()) / (noise * math.sqrt(values.size))
 
 
 def pooled_evidence_t(statistics: Sequence[float]) -> float:

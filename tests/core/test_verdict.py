@@ -147,26 +147,38 @@ def test_the_within_batch_noise_of_a_replicate_has_the_variance_of_its_elements_
 
 
 def test_evidence_t_by_hand() -> None:
-    # n = 9: blocks of ⌈9^(1/3)⌉ = 3, so batch means 2, 5, 8 (the tail is empty); their sd is 3, the error √3.
-    assert evidence_t([1, 2, 3, 4, 5, 6, 7, 8, 9]) == pytest.approx(5.0 / np.sqrt(3.0), rel=1e-12)
-    # n = 10: the same three blocks, the tenth step left out; a nan is skipped before blocking.
-    assert evidence_t([1, 2, 3, 4, 5, 6, 7, 8, 9, 100]) == pytest.approx(5.0 / np.sqrt(3.0))
-    assert evidence_t([float("nan"), 1, 2, 3, 4, 5, 6, 7, 8, 9]) == pytest.approx(
-        5.0 / np.sqrt(3.0)
-    )
-    assert np.isnan(evidence_t([1.0, 2.0]))  # one block: no error to measure
-    assert np.isnan(evidence_t([0.5] * 27))  # no spread
+    # Differences 1, 2, 3, 4: median 2.5, absolute deviations 1.5, 0.5, 0.5, 1.5, their median 1, so
+    # σ = 1.4826 / √2; Σ = 25 over n = 5 steps.
+    want = 25.0 / (1.4826 / np.sqrt(2.0) * np.sqrt(5.0))
+    assert evidence_t([1, 2, 4, 7, 11]) == pytest.approx(want, rel=1e-12)
+    assert evidence_t([1, 2, float("nan"), 4, 7, 11]) == pytest.approx(want, rel=1e-12)
+    assert np.isnan(evidence_t([1.0, 2.0]))  # too short to measure the noise
+    assert np.isnan(evidence_t([0.5] * 27))  # no noise to measure
 
 
 def test_evidence_t_is_standard_normal_under_noise_and_grows_with_signal() -> None:
     generator = np.random.default_rng(3)
     noise = [evidence_t(generator.normal(0.0, 3e-3, size=488)) for _ in range(400)]
-    # 488 steps: 61 batches of 8, so t has 60 degrees of freedom (sd 1.017).
     assert abs(float(np.mean(noise))) < 0.15
-    assert 0.9 < float(np.std(noise)) < 1.15
+    assert 0.85 < float(np.std(noise)) < 1.15
     # A mean of a tenth of the noise's sd over 488 steps: t near 0.1 √488 = 2.2.
     signal = [evidence_t(generator.normal(3e-4, 3e-3, size=488)) for _ in range(400)]
     assert 1.9 < float(np.mean(signal)) < 2.5
+
+
+def test_a_burst_of_evidence_reads_large_where_a_t_test_of_the_mean_would_not() -> None:
+    # A harmful helper's evidence: ten large steps, then noise (docs/helper_truth.md, harmful_pd).
+    generator = np.random.default_rng(4)
+    quiet = generator.normal(0.0, 1e-3, size=185)
+    small, large = (np.concatenate([np.full(10, burst), quiet]) for burst in (-0.03, -0.3))
+    assert evidence_t(small) < -10.0
+    assert evidence_t(large) == pytest.approx(10 * evidence_t(small), rel=0.05)
+
+    # The plain t of the mean (its error from the spread of the same steps) saturates near −√10 instead.
+    def plain(g: np.ndarray) -> float:
+        return float(g.mean() / (g.std(ddof=1) / np.sqrt(g.size)))
+
+    assert -3.5 < plain(large) < plain(small) < -2.5
 
 
 def test_pooled_evidence_t_is_stouffers() -> None:
