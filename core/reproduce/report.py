@@ -22,7 +22,7 @@ from typing import Literal
 
 import numpy as np
 
-from core.events import Episode
+from core.events import Episode, helper_metric_key
 from core.reproduce.experiments import HELPER_NAME, Experiment, reproduction_runs
 from core.reproduce.runner import (
     EPISODE_COLUMNS,
@@ -133,10 +133,10 @@ def final_return(episodes: list[Episode], budget: int) -> float:
     return float(np.mean(late)) if late else episodes[-1].episode_return
 
 
-HELPER_WEIGHT_KEY = f"shaping/helper_weight_mean/{HELPER_NAME}"
-HELPER_WEIGHT_STD_KEY = f"shaping/helper_weight_std/{HELPER_NAME}"
-FLIPPED_KEY = f"shaping/helper_weight_flipped_fraction/{HELPER_NAME}"
-EVIDENCE_KEY = f"shaping/helper_weight_gradient/{HELPER_NAME}"
+HELPER_WEIGHT_KEY = helper_metric_key("shaping/helper_weight_mean", HELPER_NAME)
+HELPER_WEIGHT_STD_KEY = helper_metric_key("shaping/helper_weight_std", HELPER_NAME)
+FLIPPED_KEY = helper_metric_key("shaping/helper_weight_flipped_fraction", HELPER_NAME)
+EVIDENCE_KEY = helper_metric_key("shaping/helper_weight_gradient", HELPER_NAME)
 
 
 def run_verdict(rows: list[tuple[int, str, float]]) -> HelperVerdict | None:

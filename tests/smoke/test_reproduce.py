@@ -148,7 +148,8 @@ def test_the_z_table_gives_each_seeds_evidence_t_and_their_pooled_t():
     assert _evidence_cell([[(2048, "shaping/helper_weight_mean/helper", 1.0)]]) == "–"
     # Past ±100 (evidence against steps of none at all) in two significant figures.
     burst = [(2048 * (i + 1), EVIDENCE_KEY, g) for i, g in enumerate([-1.0, 0.0, 1e-9, 0.0, -1e-9])]
-    assert _evidence_cell([burst]).startswith("-") and "e+" in _evidence_cell([burst])
+    cell = _evidence_cell([burst])
+    assert cell.startswith("-") and "e+" in cell
 
 
 def test_a_reproduction_can_be_restricted_to_some_tasks(tmp_path):
