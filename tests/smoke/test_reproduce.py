@@ -138,14 +138,14 @@ def test_report_math_on_hand_computed_curves():
 
 
 def test_the_z_table_gives_each_seeds_evidence_t_and_their_pooled_t():
-    from core.reproduce.report import EVIDENCE_KEY, _evidence_cell
+    from core.reproduce.report import EVIDENCE_KEY, HELPER_WEIGHT_KEY, _evidence_cell
 
     # dJ/dz̄ = 1, 2, 4, 7, 11: t = 10.67 (tests/core/test_verdict.py); two such seeds pool to 2 · 10.67 / √2.
     # A seed too short to measure shows –, and a method without dJ/dz̄ shows – alone.
     run = [(2048 * (i + 1), EVIDENCE_KEY, float(g)) for i, g in enumerate([1, 2, 4, 7, 11])]
     short = [(2048, EVIDENCE_KEY, 1.0)]
     assert _evidence_cell([run, run, short]) == "+10.7 +10.7 – (+15.1)"
-    assert _evidence_cell([[(2048, "shaping/helper_weight_mean/helper", 1.0)]]) == "–"
+    assert _evidence_cell([[(2048, HELPER_WEIGHT_KEY, 1.0)]]) == "–"
     # Past ±100 (evidence against steps of none at all) in two significant figures.
     burst = [(2048 * (i + 1), EVIDENCE_KEY, g) for i, g in enumerate([-1.0, 0.0, 1e-9, 0.0, -1e-9])]
     cell = _evidence_cell([burst])
