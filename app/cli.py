@@ -590,7 +590,7 @@ def _add_reproduce_parser(commands: Any) -> None:
         help="rerun one of the paper's experiments and write its report",
         description="Train every (task, method, seed) run of one of the paper's experiments, one run at a "
         "time, then write curves.csv, a PNG per task and results.md under OUT/EXPERIMENT. Finished runs "
-        "are kept (one CSV each in OUT/EXPERIMENT/runs) and skipped when the command is run again, so an "
+        "are kept (one gzipped CSV each in OUT/EXPERIMENT/runs) and skipped when the command is run again, so an "
         "interrupted reproduction resumes. Default budgets are the paper's, with the seeds a reviewer "
         f"asks for: {budgets}. CartPole takes about 35 minutes per experiment on one core, MuJoCo about "
         "90 one-core hours at 1M steps: lower --steps on a small machine, and share the work between "

@@ -27,10 +27,10 @@ from core.reproduce.experiments import HELPER_NAME, Experiment, reproduction_run
 from core.reproduce.runner import (
     EPISODE_COLUMNS,
     experiment_dir,
+    finished_run_csv,
     metrics_csv_path,
     read_episodes,
     read_metrics,
-    run_csv_path,
 )
 from core.reproduce.statistics import (
     Estimate,
@@ -222,8 +222,8 @@ def write_report(
     metrics: dict[tuple[str, str], list[list[tuple[int, str, float]]]] = {}
     missing = 0
     for run in runs:
-        path = run_csv_path(out_dir, experiment, run)
-        if not path.exists():
+        path = finished_run_csv(out_dir, experiment, run)
+        if path is None:
             missing += 1
             continue
         loaded.setdefault((run.env_id, run.method_label), []).append(

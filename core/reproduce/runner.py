@@ -2,15 +2,21 @@
 
 A run's CSV is written atomically when the run finishes (a temporary file, then a rename), so an interrupted
 reproduction finds exactly the runs it completed and trains the rest. Its ``shaping/`` metrics per iteration go
-to a ``.metrics.csv`` beside it (the learned helper weights z, potentials, meta-gradient norms). The file name carries the budget, so a
-rerun with another ``steps`` trains afresh instead of mixing budgets.
+to a ``.metrics.csv.gz`` beside it (the learned helper weights z, potentials, meta-gradient norms). The file
+name carries the budget, so a rerun with another ``steps`` trains afresh instead of mixing budgets.
+
+Both files are gzipped CSV, written byte-for-byte reproducibly (no time stamp, no file name in the header), so
+committed runs stay small and a rerun that reproduces a run leaves git nothing to show. Plain ``.csv`` files, as
+reproductions wrote them before, are still read and still count as finished.
 """
 
 from __future__ import annotations
 
 import csv
+import gzip
+import io
 import os
-from collections.abc import Generator, Mapping, Sequence
+from collections.abc import Generator, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -51,61 +57,90 @@ def experiment_dir(out_dir: str | os.PathLike[str], experiment: Experiment) -> P
 def run_csv_path(
     out_dir: str | os.PathLike[str], experiment: Experiment, run: ReproductionRun
 ) -> Path:
-    """``<out>/<experiment>/runs/<env>__<method>__seed<k>__<steps>steps.csv``."""
-    name = f"{run.env_id}__{run.method_label}__seed{run.seed}__{run.config.total_steps}steps.csv"
+    """``<out>/<experiment>/runs/<env>__<method>__seed<k>__<steps>steps.csv.gz``, where a run's episodes go."""
+    name = f"{run.env_id}__{run.method_label}__seed{run.seed}__{run.config.total_steps}steps.csv.gz"
     return experiment_dir(out_dir, experiment) / "runs" / name
 
 
+def finished_run_csv(
+    out_dir: str | os.PathLike[str], experiment: Experiment, run: ReproductionRun
+) -> Path | None:
+    """The episodes file of a finished run (gzipped, or plain ``.csv`` as written before); None if unfinished."""
+    path = run_csv_path(out_dir, experiment, run)
+    for candidate in (path, path.with_suffix("")):
+        if candidate.exists():
+            return candidate
+    return None
+
+
 def metrics_csv_path(episodes_path: Path) -> Path:
-    """The per-iteration ``shaping/`` metrics of a run, next to its episodes: ``<name>.metrics.csv``."""
-    return episodes_path.with_suffix(".metrics.csv")
+    """The per-iteration ``shaping/`` metrics of a run, next to its episodes: ``<name>.metrics.csv[.gz]``."""
+    compressed = episodes_path.suffix == ".gz"
+    stem = episodes_path.name.removesuffix(".gz").removesuffix(".csv")
+    return episodes_path.with_name(stem + (".metrics.csv.gz" if compressed else ".metrics.csv"))
+
+
+def _write_csv_atomically(
+    path: Path, header: Sequence[str], rows: Iterable[Sequence[object]]
+) -> None:
+    """Write a CSV whole, gzipped when the name ends in ``.gz``, through a temporary file and a rename.
+
+    The text is compressed in one call with mtime 0 and no file name, so the same rows always give the same bytes
+    (zlib's output depends on how its input is split, so it is not streamed).
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = io.StringIO(newline="")
+    writer = csv.writer(text)
+    writer.writerow(header)
+    writer.writerows(rows)
+    data = text.getvalue().encode("utf-8")
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.write_bytes(gzip.compress(data, mtime=0) if path.suffix == ".gz" else data)
+    os.replace(temporary, path)
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    """The rows of a CSV written by ``_write_csv_atomically`` (or a plain one), keyed by its header."""
+    if path.suffix == ".gz":
+        with gzip.open(path, "rt", encoding="utf-8", newline="") as handle:
+            return list(csv.DictReader(handle))
+    with path.open(encoding="utf-8", newline="") as handle:
+        return list(csv.DictReader(handle))
 
 
 def write_metrics(path: Path, rows: Sequence[tuple[int, str, float]]) -> None:
     """Write ``(env_steps, key, value)`` rows atomically (long format: methods log different keys)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_suffix(".tmp")
-    with temporary.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(METRIC_COLUMNS)
-        writer.writerows((steps, key, repr(value)) for steps, key, value in rows)
-    os.replace(temporary, path)
+    _write_csv_atomically(
+        path, METRIC_COLUMNS, ((steps, key, repr(value)) for steps, key, value in rows)
+    )
 
 
 def read_metrics(path: Path) -> list[tuple[int, str, float]]:
     """The rows of ``write_metrics``; empty when the file is absent."""
     if not path.exists():
         return []
-    with path.open(newline="") as handle:
-        return [
-            (int(row["env_steps"]), row["key"], float(row["value"]))
-            for row in csv.DictReader(handle)
-        ]
+    return [(int(row["env_steps"]), row["key"], float(row["value"])) for row in _read_csv(path)]
 
 
 def write_episodes(path: Path, episodes: Sequence[Episode]) -> None:
     """Write a run's episodes (env_steps, true return, length) atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_suffix(".csv.tmp")
-    with temporary.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(EPISODE_COLUMNS)
-        for episode in episodes:
-            writer.writerow([episode.env_steps, repr(episode.episode_return), episode.length])
-    os.replace(temporary, path)
+    _write_csv_atomically(
+        path,
+        EPISODE_COLUMNS,
+        ((e.env_steps, repr(e.episode_return), e.length) for e in episodes),
+    )
 
 
 def read_episodes(path: Path) -> list[Episode]:
     """The episodes of a finished run's CSV."""
-    with path.open(newline="") as handle:
-        return [
-            Episode(
-                env_steps=int(row["env_steps"]),
-                episode_return=float(row["episode_return"]),
-                length=int(row["episode_length"]),
-            )
-            for row in csv.DictReader(handle)
-        ]
+    return [
+        Episode(
+            env_steps=int(row["env_steps"]),
+            episode_return=float(row["episode_return"]),
+            length=int(row["episode_length"]),
+        )
+        for row in _read_csv(path)
+    ]
 
 
 def run_reproduction(
@@ -133,8 +168,7 @@ def run_reproduction(
         only_seeds=only_seeds,
     )
     for index, run in enumerate(runs):
-        path = run_csv_path(out_dir, experiment, run)
-        if path.exists():
+        if finished_run_csv(out_dir, experiment, run) is not None:
             yield RunProgress(
                 run=run,
                 index=index,
@@ -143,6 +177,7 @@ def run_reproduction(
                 env_steps=run.config.total_steps,
             )
             continue
+        path = run_csv_path(out_dir, experiment, run)
         episodes: list[Episode] = []
         metric_rows: list[tuple[int, str, float]] = []
         final_return = None
