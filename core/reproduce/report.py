@@ -315,6 +315,7 @@ def write_report(
                 f"{improvement.format(2) if improvement else '–'} | {count} |"
             )
         lines.append("")
+        lines += _per_seed_table(experiment, env_id, loaded, budget)
         lines += _helper_weight_table(experiment, env_id, metrics, budget)
         axes.set_title(f"{env_id} ({experiment.name})")
         axes.set_xlabel("env steps")
@@ -334,6 +335,32 @@ def write_report(
     return ReportFiles(
         curves_csv=curves_csv, figures=tuple(figures), table=table, missing_runs=missing
     )
+
+
+def _per_seed_table(
+    experiment: Experiment,
+    env_id: str,
+    loaded: dict[tuple[str, str], list[tuple[int, list[Episode]]]],
+    budget: int,
+) -> list[str]:
+    """Markdown rows of every run's own final return, method by seed, so a reader sees the spread behind an IQM."""
+    seeds = sorted({seed for (env, _), runs in loaded.items() if env == env_id for seed, _ in runs})
+    rows = []
+    for variant in experiment.methods:
+        finals = {
+            seed: final_return(eps, budget) for seed, eps in loaded.get((env_id, variant.label), [])
+        }
+        if finals:
+            cells = " | ".join(f"{finals[s]:.1f}" if s in finals else "" for s in seeds)
+            rows.append(f"| {variant.label} | {cells} |")
+    return [
+        "Final return of each run:",
+        "",
+        "| method | " + " | ".join(f"seed {s}" for s in seeds) + " |",
+        "| --- |" + " ---: |" * len(seeds),
+        *rows,
+        "",
+    ]
 
 
 def _helper_weight_table(

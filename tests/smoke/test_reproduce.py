@@ -8,7 +8,8 @@ import pytest
 
 from core import EXPERIMENTS, reproduction_configs, run_reproduction, write_report
 from core.reproduce.experiments import reproduction_runs
-from core.reproduce.runner import run_csv_path
+from core.reproduce.report import final_return
+from core.reproduce.runner import finished_run_csv, read_episodes, run_csv_path
 
 TINY_PPO = {"num_envs": 1, "num_steps": 64, "num_minibatches": 2, "num_epochs": 1}
 
@@ -50,6 +51,14 @@ def test_tiny_reproduction_writes_csv_png_and_table_and_resumes(tmp_path):
     table = files.table.read_text()
     for variant in experiment.methods:
         assert f"| {variant.label} |" in table
+    # Each run's own final return, method by seed, as computed from its episodes file.
+    for env_id in experiment.env_ids:
+        section = table.split(f"## {env_id}")[1].split("## ")[0]
+        per_seed = section.split("Final return of each run:")[1]
+        assert "| method | seed 1 |" in per_seed
+        for run in reproduction_runs(experiment, seeds=1, steps=128, env_ids=[env_id]):
+            episodes = read_episodes(finished_run_csv(tmp_path, experiment, run))
+            assert f"| {run.method_label} | {final_return(episodes, 128):.1f} |" in per_seed
     # Resume: a second pass trains nothing; a deleted run CSV is retrained alone.
     assert {
         p.status for p in run_reproduction(experiment, out_dir=tmp_path, seeds=1, steps=128)
