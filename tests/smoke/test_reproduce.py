@@ -167,3 +167,38 @@ def test_a_reproduction_can_be_restricted_to_some_tasks(tmp_path):
     assert {r.env_id for r in runs} == {"Hopper-v5"} and len(runs) == len(experiment.methods)
     with pytest.raises(ValueError, match="no task"):
         reproduction_runs(experiment, seeds=1, steps=64, env_ids=["CartPole-v1"])
+
+
+BLOCK_DATABASE_PACKAGES = """
+import runpy, sys
+BLOCKED = {"sqlalchemy", "alembic", "fastapi", "uvicorn", "pydantic", "httpx", "viser", "mjviser"}
+class Blocker:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ImportError(f"{name} is not installed here")
+sys.meta_path.insert(0, Blocker())
+sys.argv = ["app", *sys.argv[1:]]
+runpy.run_module("app", run_name="__main__")
+"""
+
+
+def test_reproduce_without_recording_needs_no_service_package(tmp_path):
+    """benchmarks/device_grid.sh runs reproductions on a machine that has core's packages only."""
+    command = [sys.executable, "-c", BLOCK_DATABASE_PACKAGES, "reproduce", "cartpole-random"]
+    options = ["--seeds", "1", "--steps", "256", "--task", "ContinuousCartPole-v0"]
+    result = subprocess.run(
+        [*command, *options, "--out", str(tmp_path), "--no-record"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert (tmp_path / "cartpole-random" / "results.md").exists()
+    # The blocker is real: recording, which needs the database, fails under it.
+    recorded = subprocess.run(
+        [*command, *options, "--out", str(tmp_path / "recorded"), "--db", str(tmp_path / "s.db")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert recorded.returncode != 0 and "is not installed here" in recorded.stderr
