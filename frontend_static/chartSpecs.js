@@ -217,7 +217,7 @@ export function compareChartData(lines, { showRuns }) {
     return {
       label: `${line.group.label} (n=${line.curves.length})`,
       color: line.color,
-      values: placeOnGrid(x, agg.steps, agg.mean),
+      values: placeOnGrid(x, agg.steps, agg.center),
       lower: placeOnGrid(x, agg.steps, agg.lower),
       upper: placeOnGrid(x, agg.steps, agg.upper),
       width: 2,

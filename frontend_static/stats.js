@@ -145,26 +145,39 @@ export function interpolate(steps, values, grid) {
 }
 
 /**
- * Mean +- standard error of several runs' curves on one grid (the union of their steps, thinned to at most
- * `maxPoints`). Each run counts where the grid lies within its own steps (interpolated linearly), so runs of
- * different lengths can be overlaid; `n` says how many runs each point averages.
+ * Several runs' curves aggregated on one grid (the union of their steps, thinned to at most `maxPoints`). Each
+ * run counts where the grid lies within its own steps (interpolated linearly), so runs of different lengths
+ * can be overlaid; `n` says how many runs each point aggregates.
+ *
+ * `statistic` "mean" (the default): `center` is the mean and the band ± one standard error. "iqm": `center` is
+ * the interquartile mean and the band its 95% bootstrap interval at each point (as the reproduction's figures
+ * draw it), from `replicates` resamples on at most 250 points by default: a band needs fewer resamples than a
+ * table and no finer grid than the eye, and is recomputed on every redraw.
  *
  * @param {Array<{steps: number[], values: Array<number|null>}>} seriesList
- * @param {{maxPoints?: number}} [options]
- * @returns {{steps: number[], mean: number[], se: number[], lower: number[], upper: number[], n: number[]}}
+ * @param {{maxPoints?: number, statistic?: "mean"|"iqm", replicates?: number}} [options]
+ * @returns {{steps: number[], center: number[], se: number[], lower: number[], upper: number[], n: number[]}}
  */
-export function aggregateSeries(seriesList, { maxPoints = 1000 } = {}) {
+export function aggregateSeries(seriesList, { statistic = "mean", maxPoints = statistic === "iqm" ? 250 : 1000, replicates = 200 } = {}) {
   const grid = thin(unionSorted(seriesList.map((s) => s.steps)), maxPoints);
   const columns = seriesList.map((s) => interpolate(s.steps, s.values, grid));
-  const result = { steps: grid, mean: [], se: [], lower: [], upper: [], n: [] };
+  const result = { steps: grid, center: [], se: [], lower: [], upper: [], n: [] };
   for (let i = 0; i < grid.length; i++) {
-    const { mean, se, n } = meanAndStandardError(columns.map((c) => c[i]));
-    const spread = Number.isFinite(se) ? se : 0;
-    result.mean.push(mean);
+    const column = columns.map((c) => c[i]);
+    const { mean, se, n } = meanAndStandardError(column);
     result.se.push(se);
-    result.lower.push(mean - spread);
-    result.upper.push(mean + spread);
     result.n.push(n);
+    if (statistic === "iqm") {
+      const { value, low, high } = n > 1 ? iqmInterval(column, { replicates }) : { value: mean, low: mean, high: mean };
+      result.center.push(value);
+      result.lower.push(low);
+      result.upper.push(high);
+    } else {
+      const spread = Number.isFinite(se) ? se : 0;
+      result.center.push(mean);
+      result.lower.push(mean - spread);
+      result.upper.push(mean + spread);
+    }
   }
   return result;
 }
@@ -387,19 +400,31 @@ function percentile(sorted, q) {
  * IQM over runs with its 95% bootstrap interval (the runs resampled with replacement; one task, so the
  * stratified bootstrap of core.reproduce.statistics.bootstrap_interval).
  *
+ * A resample is kept as how many copies of each sorted run it drew, so its IQM is one pass over the counts
+ * with no sort: the compare chart draws an interval at every point of every group on each redraw.
+ *
  * @returns {{value: number, low: number, high: number, n: number}}
  */
 export function iqmInterval(values, { replicates = 2000, seed = 1 } = {}) {
-  const finite = values.filter((v) => v !== null && v !== undefined && Number.isFinite(v));
-  const n = finite.length;
+  const sorted = values.filter((v) => v !== null && v !== undefined && Number.isFinite(v)).sort((a, b) => a - b);
+  const n = sorted.length;
   if (n === 0) return { value: NaN, low: NaN, high: NaN, n: 0 };
   const random = seededRandom(seed);
-  const estimates = new Array(replicates);
-  const sample = new Array(n);
+  const cut = Math.floor(0.25 * n); // as interquartileMean: the lowest and highest `cut` of n are trimmed
+  const counts = new Int32Array(n);
+  const estimates = new Float64Array(replicates);
   for (let r = 0; r < replicates; r++) {
-    for (let i = 0; i < n; i++) sample[i] = finite[Math.floor(random() * n)];
-    estimates[r] = interquartileMean(sample);
+    counts.fill(0);
+    for (let i = 0; i < n; i++) counts[Math.floor(random() * n)] += 1;
+    let rank = 0; // ranks rank .. rank + counts[j] - 1 of the resample hold sorted[j]
+    let sum = 0;
+    for (let j = 0; j < n && rank < n - cut; j++) {
+      const inside = Math.min(rank + counts[j], n - cut) - Math.max(rank, cut);
+      if (inside > 0) sum += inside * sorted[j];
+      rank += counts[j];
+    }
+    estimates[r] = sum / (n - 2 * cut);
   }
-  estimates.sort((a, b) => a - b);
-  return { value: interquartileMean(finite), low: percentile(estimates, 0.025), high: percentile(estimates, 0.975), n };
+  estimates.sort(); // a Float64Array sorts by value
+  return { value: interquartileMean(sorted), low: percentile(estimates, 0.025), high: percentile(estimates, 0.975), n };
 }

@@ -1,5 +1,6 @@
 // Compare (#/compare?runs=1,2,3, or #/compare?sweep=4 for every run of a sweep): overlay runs, group them by
-// any config keys with seeds collapsed (a sweep: by its axes), draw each group's mean +- standard error, and
+// any config keys with seeds collapsed (a sweep: by its axes), draw each group's IQM with its 95% bootstrap
+// interval (or mean +- standard error: the Statistic selector), and
 // tabulate final value and area under the curve per group and per run.
 
 import { cancelSweep, getHelperWeights, getRun, getRunMetrics, getSweep, listRuns, listSweeps } from "../api.js";
@@ -326,6 +327,7 @@ class ComparePage {
     });
     const chartBody = h("div", { class: "chart-body" });
     this.chartTitle = h("h2", { class: "card-title" });
+    this.chartSubtitle = h("p", { class: "chart-subtitle" });
     this.summaryHost = h("div", { class: "table-scroll" });
     this.runsHost = h("div", { class: "table-scroll" });
     this.verdictHost = h("div", { class: "table-scroll", dataset: { slot: "verdicts" } });
@@ -355,7 +357,7 @@ class ComparePage {
       h(
         "section",
         { class: "card chart-card wide", "aria-label": "Comparison chart", dataset: { chart: "compare" } },
-        h("header", { class: "chart-header" }, this.chartTitle, h("p", { class: "chart-subtitle" }, "Each group: mean of its runs (smoothed first), shaded ± one standard error")),
+        h("header", { class: "chart-header" }, this.chartTitle, this.chartSubtitle),
         chartBody,
       ),
       h("section", { class: "card" }, h("h2", { class: "card-title" }, "Summary by group"), this.summaryHost),
@@ -486,6 +488,10 @@ class ComparePage {
     if (this.destroyed) return;
     const label = this.metricOptions().find(([k]) => k === this.metric)?.[1] || this.metric;
     this.chartTitle.textContent = label;
+    this.chartSubtitle.textContent =
+      this.statistic === "mean"
+        ? "Each group: mean of its runs (smoothed first), shaded ± one standard error"
+        : "Each group: interquartile mean of its runs (smoothed first), shaded by its 95% bootstrap interval";
     const groups = groupRuns(this.runs, this.groupKeys, this.defaults);
     const w = this.smoothing;
     const lines = [];
@@ -499,7 +505,10 @@ class ComparePage {
       });
       const withData = curves.filter((c) => c.steps.length);
       if (withData.length) {
-        const agg = aggregateSeries(withData.map((c) => ({ steps: c.steps, values: c.smooth })));
+        const agg = aggregateSeries(
+          withData.map((c) => ({ steps: c.steps, values: c.smooth })),
+          { statistic: this.statistic },
+        );
         lines.push({ group, color, agg, curves: withData });
       }
       // The server's exact numbers where it gave them (null: none finite), else from the points held.

@@ -172,14 +172,26 @@ def test_dashboard_journey(
     expect(page).to_have_url(re.compile(r"#/compare\?runs=1,2$"))
     expect(page.get_by_role("heading", name="Compare", exact=True)).to_be_visible()
     # Seeds collapse: the two runs differ only in total_steps and seed; grouping by env and method only
-    # gives one group of two runs with a mean +- standard error band.
+    # gives one group of two runs with its IQM and 95% bootstrap band (or mean +- standard error).
     page.get_by_label("total_steps", exact=True).uncheck()
     summary = page.locator(".summary-table tbody tr")
     expect(summary).to_have_count(1)
     expect(summary.first.get_by_role("cell").nth(1)).to_have_text("2")
     expect(summary.first.get_by_role("cell").nth(2)).to_have_text("1, 2")
     expect_chart_drawn(page, "compare")
+    subtitle = page.locator('[data-chart="compare"] .chart-subtitle')
+    expect(subtitle).to_contain_text("interquartile mean of its runs")
     screenshot("compare-grouped")
+    # The Statistic selector drives the curve's band as well as the table, and the URL keeps it.
+    page.get_by_label("Statistic").select_option("mean")
+    expect(subtitle).to_contain_text(
+        "mean of its runs (smoothed first), shaded ± one standard error"
+    )
+    expect(page).to_have_url(re.compile(r"statistic=mean"))
+    expect(page.locator(".summary-table thead")).to_contain_text("mean ± s.e.")
+    expect_chart_drawn(page, "compare")
+    page.get_by_label("Statistic").select_option("iqm")
+    expect(subtitle).to_contain_text("95% bootstrap interval")
     page.get_by_label("total_steps", exact=True).check()
     expect(summary).to_have_count(2)
     screenshot("compare")

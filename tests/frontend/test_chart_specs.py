@@ -211,7 +211,7 @@ def compare_line(
         "color": color,
         "agg": {
             "steps": agg_steps,
-            "mean": [float(i) for i in range(n)],
+            "center": [float(i) for i in range(n)],
             "lower": [i - 0.5 for i in range(n)],
             "upper": [i + 0.5 for i in range(n)],
         },

@@ -103,7 +103,7 @@ def test_aggregate_of_aligned_runs_is_pointwise_mean_plus_minus_standard_error()
     ]
     got = one("aggregateSeries", runs)
     assert got["steps"] == [0, 10, 20]
-    assert got["mean"] == [1, 2, 3]
+    assert got["center"] == [1, 2, 3]
     # two values a +- 1: sample std sqrt(2), se = sqrt(2)/sqrt(2) = 1
     assert got["se"] == pytest.approx([1, 1, 1])
     assert got["lower"] == pytest.approx([0, 1, 2])
@@ -119,10 +119,43 @@ def test_aggregate_interpolates_on_the_union_of_steps_and_counts_only_runs_that_
     got = one("aggregateSeries", runs)
     assert got["steps"] == [0, 5, 10, 20]
     # at 5: run A interpolated 5, run B 6; at 10: A 10, B 6 + (12 - 6) * 5/15 = 8; at 20: B alone
-    assert got["mean"] == pytest.approx([2, 5.5, 9, 12])
+    assert got["center"] == pytest.approx([2, 5.5, 9, 12])
     assert got["n"] == [2, 2, 2, 1]
     assert math.isnan(got["se"][3])
     assert got["lower"][3] == got["upper"][3] == 12
+
+
+def test_aggregate_by_iqm_is_each_points_iqm_interval_and_matches_the_reports_band():
+    from core.reproduce.report import curve_iqm_and_interval
+
+    curves = np.random.default_rng(5).normal(100.0, 30.0, size=(7, 4))
+    curves[2] = [
+        400.0,
+        -300.0,
+        900.0,
+        50.0,
+    ]  # an outlier seed, which the IQM trims and the mean does not
+    steps = [0, 10, 20, 30]
+    runs = [{"steps": steps, "values": list(row)} for row in curves]
+    got, by_mean = call(
+        ("aggregateSeries", [runs, {"statistic": "iqm", "replicates": 4000}]),
+        ("aggregateSeries", [runs]),
+    )
+    center, low, high = curve_iqm_and_interval(curves, replicates=4000)
+    assert got["center"] == pytest.approx(list(center))
+    width = high - low
+    assert np.all(np.abs(np.array(got["lower"]) - low) <= 0.1 * width)
+    assert np.all(np.abs(np.array(got["upper"]) - high) <= 0.1 * width)
+    # Each point's band is that point's iqmInterval, so the table's and the curve's numbers agree.
+    first = one("iqmInterval", list(curves[:, 1]), {"replicates": 4000})
+    assert (got["lower"][1], got["upper"][1]) == (first["low"], first["high"])
+    assert by_mean["center"] == pytest.approx(list(curves.mean(axis=0)))
+    assert got["center"] != pytest.approx(by_mean["center"])
+
+
+def test_aggregate_by_iqm_of_one_run_is_that_run_with_no_band():
+    got = one("aggregateSeries", [{"steps": [0, 10], "values": [3.0, 5.0]}], {"statistic": "iqm"})
+    assert got["center"] == got["lower"] == got["upper"] == [3.0, 5.0]
 
 
 def test_interpolate_is_linear_inside_and_missing_outside():
