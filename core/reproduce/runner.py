@@ -85,8 +85,8 @@ def _write_csv_atomically(
 ) -> None:
     """Write a CSV whole, gzipped when the name ends in ``.gz``, through a temporary file and a rename.
 
-    The text is compressed in one call with mtime 0 and no file name, so the same rows always give the same bytes
-    (zlib's output depends on how its input is split, so it is not streamed).
+    The text is compressed in one call with mtime 0 and no file name, so the same rows give the same bytes with
+    the same zlib (its output depends on how its input is split, so it is not streamed).
     """
     path.parent.mkdir(parents=True, exist_ok=True)
     text = io.StringIO(newline="")
