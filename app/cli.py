@@ -249,7 +249,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 def _run_train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from tqdm import tqdm
 
-    from app.worker.recording import describe_exception
+    from app.errors import describe_exception
 
     try:
         config = config_from_args(args)
@@ -644,6 +644,8 @@ def _add_reproduce_parser(commands: Any) -> None:
 def _run_reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from tqdm import tqdm
 
+    from app.errors import describe_exception
+
     experiment = EXPERIMENTS[args.experiment]
     if (args.seeds is not None and args.seeds < 1) or (args.steps is not None and args.steps < 1):
         parser.error("--seeds and --steps must be >= 1")
@@ -684,13 +686,9 @@ def _run_reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) ->
             print(f"interrupted; finished runs are kept in {args.out}/{experiment.name}/runs")
             return 130
         except Exception as error:
-            # Whatever ended the run is recorded as its failure, then re-raised. Imported only when recording:
-            # with --no-record a reproduction needs no database package (benchmarks/device_grid.sh relies on it).
+            # Whatever ended the run is recorded as its failure, then re-raised.
             progress.close()
-            if not args.no_record:
-                from app.worker.recording import describe_exception
-
-                recorder.stop("failed", describe_exception(error))
+            recorder.stop("failed", describe_exception(error))
             raise
         finally:
             recorder.stop("interrupted", "the reproduction ended before this run finished")

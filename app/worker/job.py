@@ -19,8 +19,9 @@ import core
 from app.db.crud.queue import set_provenance, set_worker_pid
 from app.db.crud.runs import read_run, train_config_fields
 from app.db.engine import make_engine
+from app.errors import describe_exception
 from app.run_config import stored_train_config
-from app.worker.recording import Heartbeat, RunRecorder, describe_exception, train_and_record
+from app.worker.recording import Heartbeat, RunRecorder, train_and_record
 from app.worker.recovery import this_host
 
 logger = logging.getLogger(__name__)

@@ -61,8 +61,8 @@ from sqlalchemy.orm import Session
 
 from app.config import Settings, is_loopback_host
 from app.db.models import Run
+from app.errors import describe_exception
 from app.worker.job import run_job
-from app.worker.recording import describe_exception
 from app.worker.scheduling import Job, SchedulingRunner, WorkerStatus
 
 logger = logging.getLogger(__name__)

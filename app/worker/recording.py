@@ -17,6 +17,7 @@ import core
 from app.db.crud.queue import cancel_requested, record_heartbeat
 from app.db.crud.recording import record_checkpoint, record_finished, record_metrics_many
 from app.db.crud.runs import transition_run
+from app.errors import describe_exception
 
 logger = logging.getLogger(__name__)
 
@@ -175,12 +176,6 @@ class Heartbeat(threading.Thread):
         self._stop_event.set()
         if self.is_alive() and threading.current_thread() is not self:
             self.join(timeout=5)
-
-
-def describe_exception(error: BaseException) -> str:
-    """One line for ``runs.error``: the exception type and message."""
-    text = str(error).strip() or "(no message)"
-    return f"{type(error).__name__}: {text}"
 
 
 def train_and_record(

@@ -28,7 +28,7 @@ from sqlalchemy.orm import Session
 from app.db.crud.rollouts import transition_rollout
 from app.db.engine import make_engine
 from app.db.models import Rollout, utc_now
-from app.worker.recording import describe_exception
+from app.errors import describe_exception
 
 logger = logging.getLogger(__name__)
 
