@@ -289,6 +289,7 @@ def write_report(
             "| --- | ---: | ---: | ---: | ---: |",
         ]
         results: dict[str, tuple[list[float], list[float], int]] = {}
+        finals_by_seed: dict[str, dict[int, float]] = {}
         for variant in experiment.methods:
             seeds_episodes = loaded.get((env_id, variant.label), [])
             if not seeds_episodes:
@@ -305,6 +306,9 @@ def write_report(
             finals = [final_return(eps, budget) for _, eps in seeds_episodes]
             areas = [float(np.nanmean(c)) if np.isfinite(c).any() else math.nan for c in curves]
             results[variant.label] = (finals, areas, len(seeds_episodes))
+            finals_by_seed[variant.label] = {
+                seed: final for (seed, _), final in zip(seeds_episodes, finals, strict=True)
+            }
         ours = results.get(OURS)
         for label, (finals, areas, count) in results.items():
             improvement = (
@@ -315,7 +319,7 @@ def write_report(
                 f"{improvement.format(2) if improvement else '–'} | {count} |"
             )
         lines.append("")
-        lines += _per_seed_table(experiment, env_id, loaded, budget)
+        lines += _per_seed_table(finals_by_seed)
         lines += _helper_weight_table(experiment, env_id, metrics, budget)
         axes.set_title(f"{env_id} ({experiment.name})")
         axes.set_xlabel("env steps")
@@ -337,22 +341,15 @@ def write_report(
     )
 
 
-def _per_seed_table(
-    experiment: Experiment,
-    env_id: str,
-    loaded: dict[tuple[str, str], list[tuple[int, list[Episode]]]],
-    budget: int,
-) -> list[str]:
+def _per_seed_table(finals_by_seed: dict[str, dict[int, float]]) -> list[str]:
     """Markdown rows of every run's own final return, method by seed, so a reader sees the spread behind an IQM."""
-    seeds = sorted({seed for (env, _), runs in loaded.items() if env == env_id for seed, _ in runs})
-    rows = []
-    for variant in experiment.methods:
-        finals = {
-            seed: final_return(eps, budget) for seed, eps in loaded.get((env_id, variant.label), [])
-        }
-        if finals:
-            cells = " | ".join(f"{finals[s]:.1f}" if s in finals else "" for s in seeds)
-            rows.append(f"| {variant.label} | {cells} |")
+    seeds = sorted({seed for finals in finals_by_seed.values() for seed in finals})
+    rows = [
+        f"| {label} | "
+        + " | ".join(f"{finals[s]:.1f}" if s in finals else "" for s in seeds)
+        + " |"
+        for label, finals in finals_by_seed.items()
+    ]
     return [
         "Final return of each run:",
         "",
